@@ -1,0 +1,67 @@
+"""bws: check the control design of a dynamic body-weight-support device.
+
+Each subcommand lives in its own module under bws_mj/commands/ with
+``add_parser(subparsers)`` and ``run(args) -> int``; none does work at import time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from bws_mj import __version__
+from bws_mj.errors import BwsError
+
+#: Subcommand name -> module (imported only when the subcommand runs).
+COMMANDS = {
+    "simulate": "bws_mj.commands.simulate",
+    "reproduce": "bws_mj.commands.reproduce",
+    "validate": "bws_mj.commands.validate",
+    "render": "bws_mj.commands.render",
+    "stability": "bws_mj.commands.stability",
+    "inspect": "bws_mj.commands.inspect",
+    "export": "bws_mj.commands.export",
+    "params": "bws_mj.commands.params",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 with usage: keep that contract
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Returns the parser of every available subcommand."""
+    parser = _Parser(prog="bws", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"bws-mj {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, modname in COMMANDS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if exc.name == modname:
+                continue  # command not built yet
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the ``bws`` command line; returns the exit code (0 ok, 2 bad input, 3 diverged)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except BwsError as exc:
+        print(f"bws {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"bws {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

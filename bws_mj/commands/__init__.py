@@ -1,0 +1,1 @@
+"""Subcommands of ``bws``; see :mod:`bws_mj.cli`."""

@@ -1,0 +1,43 @@
+"""bws simulate: one closed-loop run; writes DIR/metrics.json and DIR/timeseries.csv."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bws_mj.commands.common import add_scenario_args, plant_options_from_args, scenario_from_args
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("simulate", help="run one closed-loop scenario", description=__doc__)
+    add_scenario_args(p)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bws_mj.runner import run_and_save
+
+    params, scenario = scenario_from_args(args)
+    result = run_and_save(
+        params, scenario, args.controller, plant=args.plant, control_rate_hz=args.control_rate,
+        log_rate_hz=args.log_rate, out=args.out, mcap=not args.no_mcap,
+        plant_options=plant_options_from_args(args), seed=args.seed, argv=sys.argv,
+    )
+    m = result.metrics
+    fmt = lambda v: "n/a (window empty)" if v is None else f"{v:.3f}"  # noqa: E731
+    print(
+        f"{m['ended']}: {m['controller']} on {m['plant']}, {m['reference']}/{m['compensation']}, "
+        f"{m['simulated_s']:.3f} s at {m['control_rate_hz']:g} Hz; "
+        f"max |F error| {fmt(m['max_force_error_N'])} N, rms {fmt(m['rms_force_error_N'])} N "
+        f"over {m['evaluation_window_s'][0]:g}-{m['evaluation_window_s'][1]:g} s; "
+        f"wall {m['wall_time_s']:.2f} s -> {args.out}"
+    )
+    if not m["stable"]:
+        print(f"bws simulate: {m['message']}", file=sys.stderr)
+        return 3
+    if m["ended"] == "interrupted":
+        return 130
+    return 0

@@ -1,0 +1,305 @@
+"""Returns the one validated source of every number the models and controllers use.
+
+Each field carries its SI unit and its source: a table or equation of Gembalczyk et al.
+(Sensors 2021), or "assumed" with the reason. Users override any field from a TOML file
+(``--params FILE``) whose tables are the section names below::
+
+    [device]
+    spring_stiffness_n_per_m = 90000.0
+
+    [gains]
+    k_da = 0.05
+
+The parameter objects are frozen dataclasses; :func:`load_params` and
+:meth:`ParamSet.replace` validate every value and raise :class:`ParameterError` with the
+field name and what is valid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from bws_mj.errors import ParameterError
+
+POSITIVE = "positive"
+NONNEGATIVE = "nonnegative"
+FINITE = "finite"
+
+
+def _f(default: float, unit: str, source: str, check: str = POSITIVE) -> Any:
+    return field(default=default, metadata={"unit": unit, "source": source, "check": check})
+
+
+def _validate(obj: Any, section: str) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        name = f"{section}.{f.name}"
+        kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ParameterError(f"{name} must be true or false, got {value!r}")
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(
+                f"{name} must be a number ({f.metadata.get('unit', '')}), "
+                f"got {type(value).__name__} {value!r}"
+            )
+        value = float(value)
+        object.__setattr__(obj, f.name, value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{name} must be a finite number, got {value!r}")
+        check = f.metadata.get("check", POSITIVE)
+        unit = f.metadata.get("unit", "")
+        if check == POSITIVE and value <= 0.0:
+            raise ParameterError(f"{name} must be > 0 [{unit}], got {value!r}")
+        if check == NONNEGATIVE and value < 0.0:
+            raise ParameterError(f"{name} must be >= 0 [{unit}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class DeviceParams:
+    """Returns the lumped device parameters of Table 1 (Eq. (1))."""
+
+    rotor_inertia_kgm2: float = _f(
+        1.8e-4, "kg m^2", "Table 1, I_Z: reduced inertia of the active part (rotor, screw, trolley 1)"
+    )
+    trolley2_mass_kg: float = _f(
+        10.5, "kg", "Table 1 (printed m_Z; it is m_w of Eq. (1), see PAPER_NOTES.md)"
+    )
+    motor_damping_nms: float = _f(5e-4, "N m s/rad", "Table 1, b_Z")
+    spring_damping_ns_per_m: float = _f(300.0, "N s/m", "Table 1, b_s (both dampers together)")
+    spring_stiffness_n_per_m: float = _f(96800.0, "N/m", "Table 1, k_s (both springs together)")
+    rope_stiffness_n_per_m: float = _f(1.0e6, "N/m", "Table 1, k_l")
+    screw_pitch_m: float = _f(0.005, "m", "Table 1, h; Section 2")
+
+    def __post_init__(self) -> None:
+        _validate(self, "device")
+
+    @property
+    def r_m_per_rad(self) -> float:
+        """Returns the screw lead per radian r = h / (2 pi) [m/rad]."""
+        return self.screw_pitch_m / (2.0 * math.pi)
+
+    def a_vector(self) -> np.ndarray:
+        """Returns the true parameter vector a of Eq. (33), shape (8,)."""
+        k_l = self.rope_stiffness_n_per_m
+        return np.array(
+            [
+                self.rotor_inertia_kgm2,
+                self.trolley2_mass_kg / k_l,
+                self.motor_damping_nms,
+                self.spring_damping_ns_per_m,
+                self.spring_damping_ns_per_m / k_l,
+                self.spring_stiffness_n_per_m,
+                self.spring_stiffness_n_per_m / k_l,
+                self.trolley2_mass_kg,
+            ]
+        )
+
+    def passive_frequency_hz(self) -> float:
+        """Returns sqrt((k_s + 4 k_l) / m_w) / (2 pi) [Hz], the trolley-2 mode with phi held."""
+        k = self.spring_stiffness_n_per_m + 4.0 * self.rope_stiffness_n_per_m
+        return math.sqrt(k / self.trolley2_mass_kg) / (2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class ControllerGains:
+    """Returns the gains of both controllers (Table 1, Eqs. (A1)-(A10))."""
+
+    lambda_a: float = _f(1.0, "1/s", "Table 1, Lambda_a")
+    lambda_p: float = _f(1.0, "1/s", "Table 1, Lambda_p")
+    k_da: float = _f(3.6, "N m s/rad", "Table 1, K_Da")
+    k_dp: float = _f(2.1, "s (printed 1/s; row 2 of Eq. (26) is in N)", "Table 1, K_Dp")
+
+    def __post_init__(self) -> None:
+        _validate(self, "gains")
+
+
+@dataclass(frozen=True)
+class AdaptationGains:
+    """Returns the adaptation gains gamma_1..gamma_8 of Table 1 (Eq. (A11))."""
+
+    gamma_1: float = _f(2.1e-15, "-", "Table 1", NONNEGATIVE)
+    gamma_2: float = _f(1.8e-18, "-", "Table 1", NONNEGATIVE)
+    gamma_3: float = _f(2.8e-14, "-", "Table 1", NONNEGATIVE)
+    gamma_4: float = _f(7.8, "-", "Table 1", NONNEGATIVE)
+    gamma_5: float = _f(7.8e-15, "-", "Table 1", NONNEGATIVE)
+    gamma_6: float = _f(1.5e7, "-", "Table 1", NONNEGATIVE)
+    gamma_7: float = _f(1.5e-8, "-", "Table 1", NONNEGATIVE)
+    gamma_8: float = _f(0.0018, "-", "Table 1", NONNEGATIVE)
+    initial_estimate_ratio: float = _f(
+        0.5,
+        "-",
+        "assumed: the paper starts from values that 'deviate significantly' (Section 7); "
+        "a_hat(0) = ratio * a",
+    )
+    projection: bool = field(
+        default=False,
+        metadata={"unit": "-", "source": "beyond the paper: keep a_hat_4 >= a4_min (issue 7)"},
+    )
+    a4_min_ns_per_m: float = _f(
+        1.0, "N s/m", "assumed floor of a_hat_4 when projection is on (A9 divides by it)"
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self, "adaptation")
+
+    def gamma(self) -> np.ndarray:
+        """Returns diag(Gamma) of Eq. (98), shape (8,)."""
+        return np.array([getattr(self, f"gamma_{i}") for i in range(1, 9)])
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    """Returns the constants of the force references (100) and (102)."""
+
+    constant_force_n: float = _f(300.0, "N", "Eq. (100)")
+    sigmoid_f0_n: float = _f(
+        20.0, "N", "assumed: Eq. (102) F0, a small pretension that keeps the rope taut"
+    )
+    sigmoid_fd_n: float = _f(280.0, "N", "assumed: Eq. (102) Fd, so that F0 + Fd = 300 N")
+    sigmoid_c_per_s: float = _f(
+        2.0, "1/s", "assumed: Eq. (102) c; 10-90 % rise in 2.2 s, gentle for the patient"
+    )
+    sigmoid_t1_s: float = _f(4.0, "s", "assumed: Eq. (102) t1, tightening centre")
+    sigmoid_t2_s: float = _f(
+        16.0, "s", "assumed: Eq. (102) t2, release centre (for a 20 s run)"
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self, "reference")
+        if self.sigmoid_t2_s <= self.sigmoid_t1_s:
+            raise ParameterError(
+                f"reference.sigmoid_t2_s ({self.sigmoid_t2_s}) must be later than "
+                f"reference.sigmoid_t1_s ({self.sigmoid_t1_s})"
+            )
+
+
+@dataclass(frozen=True)
+class TorsoParams:
+    """Returns the torso motion z_p = A (sin(2 pi f t) - sin(4 pi f t)) of Eq. (101)."""
+
+    amplitude_m: float = _f(0.008, "m", "Eq. (101): 0.008 m", NONNEGATIVE)
+    stride_frequency_hz: float = _f(1.0, "Hz", "Eq. (101): 2 pi t, one stride per second")
+
+    def __post_init__(self) -> None:
+        _validate(self, "torso")
+
+    def peak_to_peak_m(self) -> float:
+        """Returns the peak-to-peak excursion of (101) [m] (2.8 cm for the paper's values)."""
+        t = np.linspace(0.0, 1.0, 20001)
+        z = np.sin(2 * np.pi * t) - np.sin(4 * np.pi * t)
+        return float(self.amplitude_m * (z.max() - z.min()))
+
+
+@dataclass(frozen=True)
+class MultibodyParams:
+    """Returns the parameters only the MuJoCo model has (each assumed, with its reason)."""
+
+    trolley1_mass_kg: float = _f(
+        2.0,
+        "kg",
+        "assumed: a ball-screw nut carriage; J_rotor = I_Z - m_1 r^2 keeps the reduced inertia I_Z",
+    )
+    timestep_s: float = _f(
+        0.0,
+        "s",
+        "physics step; 0 means one step per control period",
+        NONNEGATIVE,
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self, "multibody")
+
+
+_SECTIONS: dict[str, type] = {
+    "device": DeviceParams,
+    "gains": ControllerGains,
+    "adaptation": AdaptationGains,
+    "reference": ReferenceParams,
+    "torso": TorsoParams,
+    "multibody": MultibodyParams,
+}
+
+
+@dataclass(frozen=True)
+class ParamSet:
+    """Returns every parameter section of a run, validated."""
+
+    device: DeviceParams = field(default_factory=DeviceParams)
+    gains: ControllerGains = field(default_factory=ControllerGains)
+    adaptation: AdaptationGains = field(default_factory=AdaptationGains)
+    reference: ReferenceParams = field(default_factory=ReferenceParams)
+    torso: TorsoParams = field(default_factory=TorsoParams)
+    multibody: MultibodyParams = field(default_factory=MultibodyParams)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Returns {section: {field: value}} (JSON- and TOML-ready)."""
+        return {name: dataclasses.asdict(getattr(self, name)) for name in _SECTIONS}
+
+    def replace(self, overrides: Mapping[str, Mapping[str, Any]]) -> "ParamSet":
+        """Returns a copy with the {section: {field: value}} overrides applied and validated."""
+        return _apply(self, overrides, origin="overrides")
+
+    @staticmethod
+    def describe() -> list[dict[str, str]]:
+        """Returns one row per field: section, name, default, unit, source."""
+        rows = []
+        for sname, cls in _SECTIONS.items():
+            for f in dataclasses.fields(cls):
+                rows.append(
+                    {
+                        "section": sname,
+                        "name": f.name,
+                        "default": repr(f.default),
+                        "unit": f.metadata.get("unit", ""),
+                        "source": f.metadata.get("source", ""),
+                    }
+                )
+        return rows
+
+
+def _apply(base: ParamSet, overrides: Mapping[str, Any], *, origin: str) -> ParamSet:
+    if not isinstance(overrides, Mapping):
+        raise ParameterError(f"{origin}: expected tables of sections, got {type(overrides).__name__}")
+    new = {}
+    for sname, values in overrides.items():
+        if sname not in _SECTIONS:
+            raise ParameterError(
+                f"{origin}: unknown section [{sname}]; valid sections: {', '.join(_SECTIONS)}"
+            )
+        if not isinstance(values, Mapping):
+            raise ParameterError(f"{origin}: [{sname}] must be a table of field = value")
+        cls = _SECTIONS[sname]
+        valid = [f.name for f in dataclasses.fields(cls)]
+        for key in values:
+            if key not in valid:
+                raise ParameterError(
+                    f"{origin}: unknown key {sname}.{key}; valid keys of [{sname}]: {', '.join(valid)}"
+                )
+        current = dataclasses.asdict(getattr(base, sname))
+        current.update(values)
+        new[sname] = cls(**current)
+    return dataclasses.replace(base, **new)
+
+
+def load_params(path: str | Path | None) -> ParamSet:
+    """Returns the Table 1 defaults overridden by the TOML file at ``path`` (None: defaults)."""
+    base = ParamSet()
+    if path is None:
+        return base
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"parameter file {str(p)!r} does not exist (expected a TOML file)")
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"parameter file {str(p)!r} is not valid TOML: {exc}") from None
+    return _apply(base, data, origin=str(p))

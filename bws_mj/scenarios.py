@@ -1,0 +1,148 @@
+"""Returns force references (100)/(102), the torso motion (101) and the compensation variants.
+
+A scenario is packed into a small float array (``scenario_vector``) so that compiled
+loops evaluate the same functions as Python code does: :func:`reference` and
+:func:`torso` are numba functions callable from both.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from bws_mj.errors import ScenarioError
+from bws_mj.params import ParamSet
+
+REFERENCES = ("constant", "sigmoid")
+COMPENSATIONS = ("full", "partial", "none")
+
+#: Which of z, z', z'' the controller sees in each variant of Table 2.
+COMPENSATION_MASK = {
+    "full": (1.0, 1.0, 1.0),  # Variant 1: z, z', z'' known
+    "partial": (1.0, 0.0, 0.0),  # Variant 2: torso displacement only
+    "none": (0.0, 0.0, 0.0),  # Variant 3: no knowledge of the torso
+}
+
+# Index of each entry of the scenario vector.
+SV_REF_KIND, SV_F_CONST, SV_F0, SV_FD, SV_C, SV_T1, SV_T2, SV_AMP, SV_FREQ = range(9)
+SV_MASK_Z, SV_MASK_ZD, SV_MASK_ZDD = 9, 10, 11
+SV_SIZE = 12
+
+#: Fraction of Fd reached at the "end of tightening" (and left at the "start of release").
+SIGMOID_SETTLED_FRACTION = 0.99
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Returns one scenario: reference, compensation variant, duration and parameters."""
+
+    reference: str = "constant"
+    compensation: str = "full"
+    duration_s: float = 20.0
+
+    def __post_init__(self) -> None:
+        if self.reference not in REFERENCES:
+            raise ScenarioError(
+                f"unknown reference {self.reference!r}; valid: {', '.join(REFERENCES)}"
+            )
+        if self.compensation not in COMPENSATIONS:
+            raise ScenarioError(
+                f"unknown compensation {self.compensation!r}; valid: {', '.join(COMPENSATIONS)}"
+            )
+        d = self.duration_s
+        if not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0:
+            raise ScenarioError(f"duration must be a finite number of seconds > 0, got {d!r}")
+
+    def vector(self, params: ParamSet) -> np.ndarray:
+        """Returns the scenario packed for compiled code, shape (SV_SIZE,)."""
+        ref = params.reference
+        sv = np.zeros(SV_SIZE)
+        sv[SV_REF_KIND] = REFERENCES.index(self.reference)
+        sv[SV_F_CONST] = ref.constant_force_n
+        sv[SV_F0] = ref.sigmoid_f0_n
+        sv[SV_FD] = ref.sigmoid_fd_n
+        sv[SV_C] = ref.sigmoid_c_per_s
+        sv[SV_T1] = ref.sigmoid_t1_s
+        sv[SV_T2] = ref.sigmoid_t2_s
+        sv[SV_AMP] = params.torso.amplitude_m
+        sv[SV_FREQ] = params.torso.stride_frequency_hz
+        sv[SV_MASK_Z : SV_MASK_ZDD + 1] = COMPENSATION_MASK[self.compensation]
+        return sv
+
+    def evaluation_window(self, params: ParamSet) -> tuple[float, float]:
+        """Returns the (start, end) [s] over which force errors are scored.
+
+        Constant reference: t >= 5 s. Sigmoid: from the end of tightening (the sigmoid at
+        99 % of Fd) to the start of release (the release sigmoid at 1 %).
+        """
+        if self.reference == "constant":
+            return 5.0, float(self.duration_s)
+        ref = params.reference
+        settle = math.log(SIGMOID_SETTLED_FRACTION / (1 - SIGMOID_SETTLED_FRACTION)) / ref.sigmoid_c_per_s
+        return ref.sigmoid_t1_s + settle, min(ref.sigmoid_t2_s - settle, float(self.duration_s))
+
+
+@numba.njit(cache=True)
+def reference(t: float, sv: np.ndarray, out: np.ndarray) -> None:
+    """Writes the set force and its two derivatives [N, N/s, N/s^2] at time t into out[0:3].
+
+    Implements Eq. (100) (constant) and Eq. (102) (sigmoid tightening and release).
+    """
+    if sv[SV_REF_KIND] == 0.0:
+        out[0] = sv[SV_F_CONST]
+        out[1] = 0.0
+        out[2] = 0.0
+        return
+    c = sv[SV_C]
+    fd = sv[SV_FD]
+    f = sv[SV_F0]
+    fdot = 0.0
+    fddot = 0.0
+    for tk, sign in ((sv[SV_T1], 1.0), (sv[SV_T2], -1.0)):
+        x = -c * (t - tk)
+        # sigma(y) = 1 / (1 + exp(x)); guard exp overflow far from the edge.
+        if x > 700.0:
+            sig = 0.0
+        else:
+            sig = 1.0 / (1.0 + math.exp(x))
+        d1 = c * sig * (1.0 - sig)
+        d2 = c * d1 * (1.0 - 2.0 * sig)
+        f += sign * fd * sig
+        fdot += sign * fd * d1
+        fddot += sign * fd * d2
+    out[0] = f
+    out[1] = fdot
+    out[2] = fddot
+
+
+@numba.njit(cache=True)
+def torso(t: float, sv: np.ndarray, out: np.ndarray) -> None:
+    """Writes z_p, z_p', z_p'' [m, m/s, m/s^2] at time t into out[0:3]. Implements Eq. (101)."""
+    a = sv[SV_AMP]
+    w = 2.0 * math.pi * sv[SV_FREQ]
+    out[0] = a * (math.sin(w * t) - math.sin(2.0 * w * t))
+    out[1] = a * w * (math.cos(w * t) - 2.0 * math.cos(2.0 * w * t))
+    out[2] = -a * w * w * (math.sin(w * t) - 4.0 * math.sin(2.0 * w * t))
+
+
+def reference_series(t: np.ndarray, sv: np.ndarray) -> np.ndarray:
+    """Returns the reference at times t, shape (len(t), 3): force, rate, acceleration."""
+    out = np.empty((len(t), 3))
+    buf = np.empty(3)
+    for i, ti in enumerate(t):
+        reference(float(ti), sv, buf)
+        out[i] = buf
+    return out
+
+
+def torso_series(t: np.ndarray, sv: np.ndarray) -> np.ndarray:
+    """Returns the torso motion at times t, shape (len(t), 3): z, z', z''."""
+    out = np.empty((len(t), 3))
+    buf = np.empty(3)
+    for i, ti in enumerate(t):
+        torso(float(ti), sv, buf)
+        out[i] = buf
+    return out
