@@ -1,0 +1,1 @@
+"""Analyses built on the simulations: reproduction of the paper, stability, validation."""
