@@ -1,0 +1,377 @@
+"""Returns the reproduction of the paper's Section 7: 2 controllers x 3 variants, 20 s, 300 N.
+
+Writes figures equivalent to Figs. 5-10, ``summary.json`` (one entry per run with its
+metrics) and ``summary.md`` (a table, and for each claim of Section 7 whether it holds
+here, with the numbers and, where it does not hold, the reason found).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from bws_mj.loop import RunResult
+from bws_mj.params import ParamSet
+from bws_mj.results import prepare_out_dir, write_json
+from bws_mj.runner import run_and_save
+from bws_mj.scenarios import COMPENSATIONS, Scenario
+from controllers.base import CONTROLLERS
+
+VARIANT_LABEL = {"full": "variant 1 (full)", "partial": "variant 2 (partial)", "none": "variant 3 (none)"}
+#: "Nearly identical" (claim 1): RMS difference of the force traces over the window, as a
+#: fraction of the set force.
+IDENTICAL_RMS_FRACTION = 0.01
+#: "Estimates stay bounded" (claim 4): every |a_hat_i| stays below this multiple of
+#: max(|a_i|, |a_hat_i(0)|), and finite.
+BOUNDED_FACTOR = 10.0
+
+
+def run_all(
+    params: ParamSet,
+    out: Path,
+    *,
+    duration_s: float = 20.0,
+    control_rate_hz: float | None = None,
+    mcap: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict[tuple[str, str], RunResult]:
+    """Returns the six runs of Section 7, each saved under out/<controller>_<variant>/."""
+    runs = {}
+    for ctrl in CONTROLLERS:
+        for comp in COMPENSATIONS:
+            if progress:
+                progress(f"{ctrl} / {VARIANT_LABEL[comp]}")
+            runs[(ctrl, comp)] = run_and_save(
+                params, Scenario("constant", comp, duration_s), ctrl,
+                control_rate_hz=control_rate_hz, out=out / f"{ctrl}_{comp}", mcap=mcap,
+            )
+    return runs
+
+
+def _window_mask(r: RunResult) -> np.ndarray:
+    w0, w1 = r.metrics["evaluation_window_s"]
+    t = r["t_s"]
+    return (t >= w0) & (t <= w1)
+
+
+def evaluate_claims(runs: dict[tuple[str, str], RunResult], params: ParamSet) -> list[dict[str, Any]]:
+    """Returns one record per claim of Section 7: claim, holds (bool), numbers, reason."""
+    claims = []
+    f_set = params.reference.constant_force_n
+
+    # Claim 1: variants 1 and 2 nearly identical, for each controller.
+    nums = {}
+    ok = True
+    for ctrl in CONTROLLERS:
+        a, b = runs[(ctrl, "full")], runs[(ctrl, "partial")]
+        n = min(len(a.data), len(b.data))
+        m = _window_mask(a)[:n]
+        diff = a["force_N"][:n][m] - b["force_N"][:n][m]
+        rms = float(np.sqrt(np.mean(diff**2))) if diff.size else math.nan
+        nums[ctrl] = {
+            "rms_force_difference_N": rms,
+            "max_force_error_full_N": a.metrics["max_force_error_N"],
+            "max_force_error_partial_N": b.metrics["max_force_error_N"],
+        }
+        ok &= bool(np.isfinite(rms) and rms <= IDENTICAL_RMS_FRACTION * f_set)
+    claims.append({
+        "claim": "Variants 1 (full) and 2 (partial compensation) give nearly identical rope force",
+        "criterion": f"RMS difference of the force traces over the window <= {IDENTICAL_RMS_FRACTION:.0%} of the set force ({IDENTICAL_RMS_FRACTION * f_set:g} N), each controller",
+        "holds": ok,
+        "numbers": nums,
+    })
+
+    # Claim 2: the rope stays taut.
+    mins = {f"{c}/{v}": runs[(c, v)].metrics["min_rope_force_N"] for c in CONTROLLERS for v in COMPENSATIONS}
+    ok = all(v is not None and v > 0 for v in mins.values())
+    claims.append({
+        "claim": "The rope stays taut (F > 0 for t > 0)",
+        "criterion": "minimum rope force for t > 0.05 s is > 0 N in every run",
+        "holds": ok,
+        "numbers": {"min_rope_force_N": mins},
+    })
+
+    # Claim 3: adaptive better without compensation.
+    mb, ad = runs[("model-based", "none")].metrics, runs[("adaptive", "none")].metrics
+    ok = (
+        mb["stable"] and ad["stable"] and ad["rms_force_error_N"] is not None
+        and ad["rms_force_error_N"] < mb["rms_force_error_N"]
+        and ad["max_force_error_N"] < mb["max_force_error_N"]
+    )
+    r_ad = runs[("adaptive", "none")]
+    m = _window_mask(r_ad)
+    t, e = r_ad["t_s"][m], r_ad["force_error_N"][m]
+    half = t < (t[0] + t[-1]) / 2 if t.size else m
+    trend = {
+        "adaptive_rms_first_half_N": float(np.sqrt(np.mean(e[half] ** 2))) if t.size else None,
+        "adaptive_rms_second_half_N": float(np.sqrt(np.mean(e[~half] ** 2))) if t.size else None,
+    }
+    gain = None
+    reason3 = None
+    if ok:
+        gain = 1 - ad["rms_force_error_N"] / mb["rms_force_error_N"]
+    elif mb["stable"] and ad["stable"]:
+        a_hat_end = r_ad.metrics.get("final_estimates") or [math.nan] * 8
+        a0 = params.device.a_vector() * params.adaptation.initial_estimate_ratio
+        reason3 = (
+            "in variant 3 the torso terms (a8 z''/2 + a4 z'/2 + a6 z/2 of (A9)) are absent from the "
+            "regressor, so no estimate can represent the disturbance; the adaptation, driven by s, "
+            f"moves a_hat_4 from {a0[3]:.4g} to {a_hat_end[3]:.4g} N s/m and a_hat_6 from {a0[5]:.4g} to "
+            f"{a_hat_end[5]:.4g} N/m instead of reducing the error (RMS first half "
+            f"{trend['adaptive_rms_first_half_N']:.3g} N, second half {trend['adaptive_rms_second_half_N']:.3g} N); "
+            "the paper's initial estimates are not given (here a_hat(0) = "
+            f"{params.adaptation.initial_estimate_ratio:g} a), and `bws stability` shows the sensitivity to them"
+        )
+    claims.append({
+        "claim": "Without compensation (variant 3) the adaptive controller does better than the model-based one",
+        "criterion": "adaptive has lower RMS and lower maximum force error over the window",
+        "holds": bool(ok),
+        "numbers": {
+            "model_based": {k: mb[k] for k in ("max_force_error_N", "rms_force_error_N")},
+            "adaptive": {k: ad[k] for k in ("max_force_error_N", "rms_force_error_N")},
+            "relative_rms_improvement": gain,
+            **trend,
+        },
+        "note": reason3,
+    })
+
+    # Claim 4: estimates stay bounded.
+    a_true = params.device.a_vector()
+    a0 = a_true * params.adaptation.initial_estimate_ratio
+    nums = {}
+    ok = True
+    for comp in COMPENSATIONS:
+        r = runs[("adaptive", comp)]
+        ah = np.stack([r[f"a_hat_{i}"] for i in range(1, 9)], axis=1)
+        bound = BOUNDED_FACTOR * np.maximum(np.abs(a_true), np.abs(a0))
+        finite = bool(np.all(np.isfinite(ah)))
+        within = bool(finite and np.all(np.abs(ah) <= bound))
+        ok &= within and r.metrics["stable"]
+        # a_hat_4 divides the set velocity (A9): report its trend and projected zero crossing.
+        tt, a4 = r["t_s"], ah[:, 3]
+        sel = tt >= min(5.0, tt[-1] / 2)
+        slope = float(np.polyfit(tt[sel], a4[sel], 1)[0]) if sel.sum() > 2 else math.nan
+        cross = float(tt[-1] + a4[-1] / -slope) if slope < 0 else None
+        if cross is not None and cross > 10 * tt[-1]:
+            cross = None  # no drift worth naming within ten run lengths
+        nums[comp] = {
+            "max_ratio_to_bound": float(np.max(np.abs(ah) / bound)) if finite else None,
+            "a_hat_4_final": float(a4[-1]),
+            "a_hat_4_slope_per_s": slope,
+            "a_hat_4_projected_zero_s": cross,
+            "stable": r.metrics["stable"],
+        }
+    reason = None
+    drift = [c for c in COMPENSATIONS if nums[c]["a_hat_4_projected_zero_s"] is not None]
+    if drift:
+        reason = (
+            "bounded over the run, but a_hat_4 (= b_s, which (A9) divides by) drifts down linearly in "
+            + ", ".join(f"{c} ({nums[c]['a_hat_4_slope_per_s']:.2f} N s/m per s, zero at "
+                        f"~{nums[c]['a_hat_4_projected_zero_s']:.0f} s)" for c in drift)
+            + "; nothing in (A11) stops it (PAPER_NOTES.md), so boundedness is not guaranteed for longer runs"
+        )
+    claims.append({
+        "claim": "Parameter estimates remain bounded (Fig. 10)",
+        "criterion": f"every a_hat_i finite and |a_hat_i| <= {BOUNDED_FACTOR:g} x max(|a_i|, |a_hat_i(0)|) over the run",
+        "holds": bool(ok),
+        "numbers": nums,
+        "note": reason,
+    })
+    return claims
+
+
+def _plot(runs: dict[tuple[str, str], RunResult], params: ParamSet, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    colors = {"full": "tab:blue", "partial": "tab:orange", "none": "tab:green"}
+
+    def save(fig, name):
+        p = out / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+
+    # Fig. 5: the disturbance.
+    r0 = runs[("model-based", "full")]
+    t = r0["t_s"]
+    from bws_mj.scenarios import torso_series
+
+    sel = t <= 3.0
+    zz = torso_series(t[sel], r0.scenario.vector(params))
+    fig, ax = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    for i, (lab, unit) in enumerate((("z_p", "m"), ("z_p'", "m/s"), ("z_p''", "m/s²"))):
+        ax[i].plot(t[sel], zz[:, i])
+        ax[i].set_ylabel(f"{lab} [{unit}]")
+        ax[i].grid(alpha=0.3)
+    ax[0].set_title("Fig. 5 equivalent: torso motion, Eq. (101) (derivatives consistent with z_p)")
+    ax[-1].set_xlabel("t [s]")
+    save(fig, "fig05_torso_motion.png")
+
+    def per_controller(col, ylabel, title, name, ylim=None, ref=False):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        for i, ctrl in enumerate(CONTROLLERS):
+            for comp in COMPENSATIONS:
+                r = runs[(ctrl, comp)]
+                ax[i].plot(r["t_s"], r[col], color=colors[comp], lw=0.8, label=VARIANT_LABEL[comp])
+            if ref:
+                r = runs[(ctrl, "full")]
+                ax[i].plot(r["t_s"], r["force_ref_N"], "k--", lw=0.8, label="set force")
+            ax[i].set_title(f"({'ab'[i]}) {ctrl}")
+            ax[i].set_ylabel(ylabel)
+            ax[i].grid(alpha=0.3)
+            if ylim is not None:
+                ax[i].set_ylim(*ylim)
+        ax[0].legend(fontsize=8, loc="lower right")
+        ax[-1].set_xlabel("t [s]")
+        fig.suptitle(title)
+        save(fig, name)
+
+    f_set = params.reference.constant_force_n
+    per_controller("force_N", "F_l [N]", "Fig. 6 equivalent: rope force", "fig06_rope_force.png",
+                   ylim=(0, 1.4 * f_set), ref=True)
+    per_controller("torque_Nm", "M_Z [N m]", "Fig. 7 equivalent: total control torque (clipped to ±2 N m; "
+                   "the t = 0 step error needs kN m)", "fig07_control_torque.png", ylim=(-2, 2))
+
+    for fig_no, ctrl in ((8, "model-based"), (9, "adaptive")):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+        for comp in COMPENSATIONS:
+            r = runs[(ctrl, comp)]
+            ax[0].plot(r["t_s"], -r["force_error_N"], color=colors[comp], lw=0.8, label=VARIANT_LABEL[comp])
+            e_a = r["motor_angle_ref_rad"] - r["motor_angle_rad"]
+            ax[1].plot(r["t_s"], e_a, color=colors[comp], lw=0.8)
+        ax[0].set_ylabel("e_p = F_d - F [N]")
+        ax[0].set_ylim(-100, 100)
+        ax[1].set_ylabel("e_a = φ_d - φ [rad]")
+        ax[0].set_title("(a) force error (passive part)")
+        ax[1].set_title("(b) motor angle error (active part)")
+        for a in ax:
+            a.grid(alpha=0.3)
+        ax[0].legend(fontsize=8)
+        ax[-1].set_xlabel("t [s]")
+        fig.suptitle(f"Fig. {fig_no} equivalent: tracking errors, {ctrl}")
+        save(fig, f"fig{fig_no:02d}_tracking_errors_{ctrl.replace('-', '_')}.png")
+
+    r = runs[("adaptive", "none")]
+    a_true = params.device.a_vector()
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    groups = (((1, 2, 3, 5), "(a)"), ((4, 8), "(b)"), ((6,), "(c)"), ((7,), "(d)"))
+    for a, (idx, lab) in zip(ax.flat, groups):
+        for i in idx:
+            # a_1, a_2, a_3, a_5 differ by orders of magnitude: plot relative to nominal.
+            y = r[f"a_hat_{i}"] / a_true[i - 1] if len(idx) > 2 else r[f"a_hat_{i}"]
+            a.plot(r["t_s"], y, lw=0.9, label=f"â{i}")
+        a.set_title(lab + (" estimates / nominal" if len(idx) > 2 else " estimates"))
+        a.legend(fontsize=8)
+        a.grid(alpha=0.3)
+    for a in ax[-1]:
+        a.set_xlabel("t [s]")
+    fig.suptitle("Fig. 10 equivalent: adaptive estimates, variant 3 (no compensation)")
+    save(fig, "fig10_estimates_variant3.png")
+    return paths
+
+
+def _fmt(v: Any, nd: int = 3) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{nd}g}" if abs(v) >= 1e4 or (v != 0 and abs(v) < 1e-3) else f"{v:.{nd}f}"
+    return str(v)
+
+
+def write_summary(
+    runs: dict[tuple[str, str], RunResult], params: ParamSet, out: Path, figures: list[Path]
+) -> dict[str, Any]:
+    """Writes summary.json and summary.md; returns the summary."""
+    claims = evaluate_claims(runs, params)
+    entries = []
+    for (ctrl, comp), r in runs.items():
+        entries.append({"controller": ctrl, "compensation": comp, "dir": f"{ctrl}_{comp}", "metrics": r.metrics})
+    any_run = next(iter(runs.values()))
+    summary = {
+        "scenario": "Section 7: constant 300 N (Eq. 100), torso motion (101), 20 s, lumped plant",
+        "control_rate_hz": any_run.metrics["control_rate_hz"],
+        "runs": entries,
+        "claims": claims,
+        "figures": [p.name for p in figures],
+        "parameters": params.to_dict(),
+    }
+    write_json(out / "summary.json", summary)
+
+    w0, w1 = any_run.metrics["evaluation_window_s"]
+    lines = [
+        "# Reproduction of Section 7 (Gembalczyk et al., Sensors 2021)",
+        "",
+        f"Lumped plant (Eq. 1), Table 1 parameters and gains, constant set force "
+        f"{params.reference.constant_force_n:g} N (Eq. 100), torso motion (101), "
+        f"{any_run.scenario.duration_s:g} s, control rate {any_run.metrics['control_rate_hz']:g} Hz "
+        "(the project's stable default for the Table 1 gains, `bws stability`). "
+        f"Errors are over the evaluation window t = {w0:g}-{w1:g} s; the minimum rope force over t > 0.05 s; "
+        "torques over the whole run (the 300 N step error at t = 0 gives the peak) and over the window.",
+        "",
+        "| controller | variant | stable | max \\|F error\\| [N] | RMS F error [N] | min F [N] | max \\|M_Z\\| run [N m] | max \\|M_Z\\| window [N m] | wall [s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in entries:
+        m = e["metrics"]
+        lines.append(
+            f"| {e['controller']} | {VARIANT_LABEL[e['compensation']]} | {_fmt(m['stable'])} | "
+            f"{_fmt(m['max_force_error_N'])} | {_fmt(m['rms_force_error_N'])} | {_fmt(m['min_rope_force_N'])} | "
+            f"{_fmt(m['max_abs_torque_Nm'])} | {_fmt(m['max_abs_torque_window_Nm'])} | {_fmt(m['wall_time_s'], 2)} |"
+        )
+    lines += ["", "## Claims of Section 7", ""]
+    for c in claims:
+        lines.append(f"### {'HOLDS' if c['holds'] else 'DOES NOT HOLD'}: {c['claim']}")
+        lines.append("")
+        lines.append(f"Criterion: {c['criterion']}.")
+        lines.append("")
+        lines.append("```")
+        lines.append(_numbers_text(c["numbers"]))
+        lines.append("```")
+        if c.get("note"):
+            lines.append("")
+            lines.append(f"Note: {c['note']}.")
+        lines.append("")
+    lines += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
+    (out / "summary.md").write_text("\n".join(lines), encoding="utf-8")
+    return summary
+
+
+def _numbers_text(d: Any, indent: int = 0) -> str:
+    pad = "  " * indent
+    if isinstance(d, dict):
+        rows = []
+        for k, v in d.items():
+            if isinstance(v, dict):
+                rows.append(f"{pad}{k}:")
+                rows.append(_numbers_text(v, indent + 1))
+            else:
+                rows.append(f"{pad}{k}: {_fmt(v, 4)}")
+        return "\n".join(rows)
+    return f"{pad}{_fmt(d)}"
+
+
+def reproduce(
+    params: ParamSet,
+    out: Path,
+    *,
+    duration_s: float = 20.0,
+    control_rate_hz: float | None = None,
+    mcap: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Runs Section 7 and writes its figures and summaries under out; returns the summary."""
+    out = prepare_out_dir(out)
+    runs = run_all(params, out, duration_s=duration_s, control_rate_hz=control_rate_hz, mcap=mcap,
+                   progress=progress)
+    figures = _plot(runs, params, out)
+    return write_summary(runs, params, out, figures)

@@ -1,0 +1,41 @@
+"""bws reproduce: the paper's Section 7 (2 controllers x 3 variants, 20 s, 300 N), figures and claims."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bws_mj.commands.common import positive_float
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("reproduce", help="reproduce the paper's simulations (Figs. 5-10)", description=__doc__)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE", help="TOML parameter overrides")
+    p.add_argument("--duration", type=positive_float, default=20.0, metavar="S",
+                   help="simulated time per run [s] (default %(default)s, as the paper)")
+    p.add_argument("--control-rate", type=positive_float, default=None, metavar="HZ",
+                   help="control rate [Hz]; default: the project's stable rate for the gains")
+    p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap per run")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.reproduce import reproduce
+    from bws_mj.params import load_params
+
+    params = load_params(args.params)
+    summary = reproduce(
+        params, args.out, duration_s=args.duration, control_rate_hz=args.control_rate,
+        mcap=not args.no_mcap, progress=lambda s: print(f"  running {s}", file=sys.stderr),
+    )
+    for c in summary["claims"]:
+        print(f"{'HOLDS        ' if c['holds'] else 'DOES NOT HOLD'}  {c['claim']}")
+    unstable = [r for r in summary["runs"] if not r["metrics"]["stable"]]
+    print(f"wrote {args.out}/summary.md, summary.json and {len(summary['figures'])} figures")
+    if unstable:
+        print(f"bws reproduce: {len(unstable)} run(s) diverged: "
+              + ", ".join(f"{r['controller']}/{r['compensation']}" for r in unstable), file=sys.stderr)
+        return 3
+    return 0
