@@ -1,0 +1,27 @@
+# The two set-up commands of the README: `make reproduce` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+BWS := $(VENV)/bin/bws
+OUT ?= out
+
+.PHONY: install reproduce test bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet '.[test]'
+	touch $@
+
+install: $(VENV)/.installed
+
+reproduce: install
+	$(BWS) reproduce --out $(OUT)/reproduce
+
+test: install
+	$(VENV)/bin/python -m pytest -q
+
+bench: install
+	for b in benchmarks/bench_*.py; do echo "== $$b"; $(VENV)/bin/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) $(OUT) build *.egg-info
