@@ -346,7 +346,7 @@ def simulate(
                     params.device.r_m_per_rad, x, ctrl.cfg, ctrl.state, sv, dt, k, k1,
                     log, log_every, acc, win0, win1,
                 )
-            elif hasattr(plant_obj, "run_chunk"):  # a plant's compiled fast path, same steps
+            elif hasattr(plant_obj, "run_chunk") and ctrl.compiled:  # a plant's compiled fast path
                 diverged_at = plant_obj.run_chunk(
                     ctrl, sv, dt, k, k1, log, log_every, acc, win0, win1
                 )

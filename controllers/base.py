@@ -22,6 +22,9 @@ class Controller:
 
     name = "base"
     adaptive = False
+    #: True when step() is exactly kernel.control_step on (cfg, state): compiled loops may
+    #: then call the kernel directly. Python-only controllers set it False.
+    compiled = True
 
     def __init__(self, params: ParamSet, period_s: float):
         if not (period_s > 0 and np.isfinite(period_s)):
