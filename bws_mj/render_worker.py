@@ -1,0 +1,156 @@
+"""Renders poses of the BWS scene offscreen in a process of its own (``bws render``).
+
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when ``mujoco`` is first imported, and
+PyOpenGL from ``PYOPENGL_PLATFORM`` when ``OpenGL`` is. The ``bws`` process has imported
+mujoco long before it knows ``--backend``, so the frames are drawn here, in a child
+started as ``python -m bws_mj.render_worker BACKEND`` that sets both variables before
+any import. The parent (:class:`bws_mj.render.RenderWorker`) speaks this protocol:
+
+- stdin, one JSON line: ``{"params": {...}, "width": W, "height": H, "camera": NAME|null,
+  "shadows": bool, "standin": bool}``;
+- reply, one JSON line: ``{"ok": true, "backend": ..., "gl_renderer": ..., "scene": ...}``
+  or ``{"ok": false, "kind": "backend"|"setup", "error": "..."}``;
+- then per frame, stdin: 6 float64 ``[cmd, motor_angle_rad, trolley1_x_m, trolley2_x_m,
+  torso_z_m, rope_slack]`` (cmd 1 renders, 0 ends); reply: 1 float64 (seconds spent
+  rendering) and H*W*3 bytes of RGB (rows top to bottom).
+
+The replies go to the original stdout; everything else that writes to fd 1 (library
+chatter) is sent to stderr so that it cannot corrupt the protocol.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+BACKENDS = ("egl", "osmesa")
+REQUEST_FLOATS = 6
+#: RGBA of the rope while it is slack (carries no force).
+SLACK_RGBA = (1.0, 0.1, 0.1, 1.0)
+
+
+def _set_backend(backend: str) -> None:
+    os.environ["MUJOCO_GL"] = backend
+    os.environ["PYOPENGL_PLATFORM"] = backend
+
+
+def _read_exact(fh, n: int) -> bytes | None:
+    buf = bytearray()
+    while len(buf) < n:
+        chunk = fh.read(n - len(buf))
+        if not chunk:
+            return None
+        buf += chunk
+    return bytes(buf)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs the worker loop; returns 0 at the end of the requests, 2 on a setup failure."""
+    import json
+
+    argv = sys.argv[1:] if argv is None else argv
+    backend = argv[0] if argv else ""
+    proto = os.fdopen(os.dup(1), "wb", buffering=0)
+    os.dup2(2, 1)  # stray prints of any library go to stderr, not into the protocol
+    sys.stdout = sys.stderr
+
+    def reply(obj: dict) -> None:
+        proto.write((json.dumps(obj) + "\n").encode())
+
+    if backend not in BACKENDS:
+        reply({"ok": False, "kind": "setup", "error": f"unknown backend {backend!r}"})
+        return 2
+    _set_backend(backend)
+    stdin = sys.stdin.buffer
+    line = stdin.readline()
+    if not line:
+        return 2
+    cfg = json.loads(line)
+    width, height = int(cfg["width"]), int(cfg["height"])
+
+    try:
+        import numpy as np
+
+        from bws_mj.params import ParamSet
+        from bws_mj.render_scene import load_scene
+
+        scene = load_scene(ParamSet().replace(cfg["params"]), standin=bool(cfg.get("standin")))
+    except Exception as exc:  # noqa: BLE001 - reported to the parent with its type
+        reply({"ok": False, "kind": "setup", "error": f"{type(exc).__name__}: {exc}"})
+        return 2
+    model, data = scene.model, scene.data
+    model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
+    model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+    try:
+        import mujoco
+
+        renderer = mujoco.Renderer(model, height=height, width=width)
+        gl_renderer = ""
+        try:
+            from OpenGL import GL
+
+            gl_renderer = (GL.glGetString(GL.GL_RENDERER) or b"").decode(errors="replace")
+        except Exception:  # noqa: BLE001 - the name is informative only
+            pass
+    except Exception as exc:  # noqa: BLE001 - any failure to get a context is the backend's
+        reply({"ok": False, "kind": "backend", "error": f"{type(exc).__name__}: {exc}"})
+        return 2
+
+    handshaken = False
+    try:
+        import time
+
+        if not cfg.get("shadows", False):
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        cam_name = cfg.get("camera")
+        camera: object
+        if cam_name in (None, "") and model.ncam > 0:
+            camera = 0
+        elif cam_name in (None, "", "free"):
+            camera = mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(model, camera)
+        else:
+            camera = cam_name
+        # One frame up front: a bad camera fails here, inside the handshake.
+        renderer.update_scene(data, camera=camera)
+        renderer.render()
+        reply({"ok": True, "backend": backend, "gl_renderer": gl_renderer, "scene": scene.source})
+        handshaken = True
+        req_bytes = 8 * REQUEST_FLOATS
+        frame = np.empty((height, width, 3), dtype=np.uint8)
+        rope_rgba = scene.rope_rgba.copy()
+        while True:
+            raw = _read_exact(stdin, req_bytes)
+            if raw is None:
+                break
+            cmd, a, x1, x2, z, slack = np.frombuffer(raw, dtype=np.float64)
+            if cmd == 0.0:
+                break
+            t0 = time.perf_counter()
+            scene.replay(float(a), float(x1), float(x2), float(z))
+            if scene.rope_id >= 0:
+                model.tendon_rgba[scene.rope_id] = SLACK_RGBA if slack > 0.5 else rope_rgba
+            renderer.update_scene(data, camera=camera)
+            renderer.render(out=frame)
+            dt = time.perf_counter() - t0
+            proto.write(np.float64(dt).tobytes())
+            proto.write(memoryview(frame).cast("B"))
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # noqa: BLE001
+        msg = f"{type(exc).__name__}: {exc}"
+        if handshaken:  # the parent reads frames now: it sees EOF and this line on stderr
+            print(f"render worker: {msg}", file=sys.stderr)
+        else:
+            try:
+                reply({"ok": False, "kind": "setup", "error": msg})
+            except BrokenPipeError:
+                pass
+        return 2
+    finally:
+        renderer.close()  # OSMesa complains at exit without it
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
