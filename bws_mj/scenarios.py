@@ -128,21 +128,20 @@ def torso(t: float, sv: np.ndarray, out: np.ndarray) -> None:
     out[2] = -a * w * w * (math.sin(w * t) - 4.0 * math.sin(2.0 * w * t))
 
 
-def reference_series(t: np.ndarray, sv: np.ndarray) -> np.ndarray:
-    """Returns the reference at times t, shape (len(t), 3): force, rate, acceleration."""
+def _series(fn, t: np.ndarray, sv: np.ndarray) -> np.ndarray:
     out = np.empty((len(t), 3))
     buf = np.empty(3)
     for i, ti in enumerate(t):
-        reference(float(ti), sv, buf)
+        fn(float(ti), sv, buf)
         out[i] = buf
     return out
+
+
+def reference_series(t: np.ndarray, sv: np.ndarray) -> np.ndarray:
+    """Returns the reference at times t, shape (len(t), 3): force, rate, acceleration."""
+    return _series(reference, t, sv)
 
 
 def torso_series(t: np.ndarray, sv: np.ndarray) -> np.ndarray:
     """Returns the torso motion at times t, shape (len(t), 3): z, z', z''."""
-    out = np.empty((len(t), 3))
-    buf = np.empty(3)
-    for i, ti in enumerate(t):
-        torso(float(ti), sv, buf)
-        out[i] = buf
-    return out
+    return _series(torso, t, sv)
