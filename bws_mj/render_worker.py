@@ -69,6 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     width, height = int(cfg["width"]), int(cfg["height"])
 
     try:
+        import mujoco  # noqa: F401 - imports the backend's GL bindings: fails without them
+    except Exception as exc:  # noqa: BLE001 - any failure here is the backend's
+        reply({"ok": False, "kind": "backend", "error": f"{type(exc).__name__}: {exc}"})
+        return 2
+    try:
         import numpy as np
 
         from bws_mj.params import ParamSet
