@@ -1,0 +1,1009 @@
+"""Writes every run to an MCAP file that Foxglove opens, and reads such files back.
+
+The file is chunked (zstd), indexed and has a summary, so Foxglove can seek in it. Every
+message is JSON with a JSON Schema (``jsonschema`` schema encoding, ``json`` message
+encoding, as the MCAP well-known registry names them) and a ``timestamp {sec, nsec}``
+field; ``log_time`` = ``publish_time`` = simulated time [ns].
+
+Channels (one message per logged row of ``bws_mj.loop.LOG_COLUMNS``; field names are
+the column names, which carry their units):
+
+==================  =================  =======================================================
+topic               schema             fields
+==================  =================  =======================================================
+/bws/state          bws.State          rope force F and F' (Eq. 1), motor angle and velocity
+                                       theta_a, theta_a', torso z, trolley 1 and 2 positions
+/bws/reference      bws.Reference      F_d, theta_ad, theta_ad' (A1)-(A3), prescribed z (101)
+/bws/control        bws.Control        torque and its PD and compensation parts (A4)/(A9)
+/bws/errors         bws.TrackingError  F - F_d, s_a, s_p (A5)-(A6)
+/bws/estimates      bws.Estimates      a_hat_1..a_hat_8 (A11); adaptive controller only
+/bws/metrics        bws.Metrics        one message at the end: the run's metrics, "ended"
+/bws/video          foxglove.CompressedVideo   frames of ``bws render`` (on request)
+/bws/transforms     foxglove.FrameTransforms   3D poses of the mechanism (on request)
+==================  =================  =======================================================
+
+MCAP metadata records: ``bws.run`` (version, git commit, command line, controller, plant,
+logged columns), ``bws.parameters`` (every parameter, ``section.field`` -> JSON value),
+``bws.scenario``, ``bws.plant_options`` and, at the end, ``bws.end`` (how the run ended).
+
+Nothing is lost on a stop: each batch of rows from ``simulate`` (0.25 s of simulated time)
+is closed as its own chunk(s) and flushed to the operating system, with SIGINT and SIGTERM
+held off while a batch is written. SIGINT/SIGTERM (turned into a clean "interrupted" end
+by ``loop.simulate``) and divergence give a complete file whose summary says how the run
+ended. After SIGKILL the file has no summary or footer, but every chunk written before the
+kill is complete and :func:`read_mcap` with ``recover=True`` reads it back.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import operator
+import os
+import shlex
+import signal
+import struct
+import subprocess
+import sys
+from collections import Counter
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from bws_mj import __version__
+from bws_mj.errors import McapError
+
+#: Uncompressed bytes after which a chunk is closed (each batch of rows closes one anyway).
+CHUNK_SIZE_BYTES = 256 * 1024
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+
+TOPIC_STATE = "/bws/state"
+TOPIC_REFERENCE = "/bws/reference"
+TOPIC_CONTROL = "/bws/control"
+TOPIC_ERRORS = "/bws/errors"
+TOPIC_ESTIMATES = "/bws/estimates"
+TOPIC_METRICS = "/bws/metrics"
+TOPIC_VIDEO = "/bws/video"
+TOPIC_TRANSFORMS = "/bws/transforms"
+
+#: ``sec``/``nsec`` time as the Foxglove schemas spell it.
+_TIME_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "title": "time",
+    "properties": {
+        "sec": {"type": "integer", "minimum": 0},
+        "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+    },
+}
+
+_FIELD_DOC = {
+    "t_s": "simulated time [s]",
+    "force_N": "rope force F_l = theta_p [N] (Eq. 1)",
+    "force_rate_N_per_s": "rope force rate F_l' = theta_p' [N/s]",
+    "motor_angle_rad": "motor angle theta_a [rad]",
+    "motor_velocity_rad_per_s": "motor velocity theta_a' [rad/s]",
+    "torso_z_m": "torso (harness) position z_p as the plant has it [m]",
+    "trolley1_x_m": "trolley 1 position x_1 = r theta_a [m]",
+    "trolley2_x_m": "trolley 2 position x_w [m]",
+    "force_ref_N": "set rope force F_d [N] (Eq. 100 or 102)",
+    "motor_angle_ref_rad": "virtual set motor angle theta_ad [rad] (A1)-(A3)",
+    "motor_velocity_ref_rad_per_s": "virtual set motor velocity theta_ad' [rad/s]",
+    "torso_z_ref_m": "prescribed torso motion z_p [m] (Eq. 101)",
+    "torque_Nm": "motor torque u [N m], held for one control period",
+    "torque_pd_Nm": "PD part of the torque [N m] (A4)/(A9)",
+    "torque_comp_Nm": "compensation (model) part of the torque [N m] (A4)/(A9)",
+    "force_error_N": "force tracking error F_l - F_d [N]",
+    "s_a_rad_per_s": "sliding variable s_a [rad/s] (A5)",
+    "s_p_N_per_s": "sliding variable s_p [N/s] (A6)",
+}
+for _i in range(1, 9):
+    _FIELD_DOC[f"a_hat_{_i}"] = f"adaptive estimate a_hat_{_i} of a_{_i} (Eq. 33, A11)"
+
+
+@dataclass(frozen=True)
+class SeriesChannel:
+    """Returns one time-series channel: topic, schema name, description and columns."""
+
+    topic: str
+    schema_name: str
+    description: str
+    columns: tuple[str, ...]
+
+    def schema(self) -> dict[str, Any]:
+        """Returns the channel's JSON Schema (Foxglove reads ``title`` as the schema name)."""
+        props: dict[str, Any] = {"timestamp": dict(_TIME_SCHEMA, description="simulated time")}
+        if self.topic == TOPIC_STATE:
+            props["t_s"] = {"type": "number", "description": _FIELD_DOC["t_s"]}
+        for c in self.columns:
+            props[c] = {"type": "number", "description": _FIELD_DOC[c] + "; null if not finite"}
+        return {
+            "title": self.schema_name,
+            "description": self.description,
+            "type": "object",
+            "properties": props,
+        }
+
+
+SERIES_CHANNELS: tuple[SeriesChannel, ...] = (
+    SeriesChannel(TOPIC_STATE, "bws.State", "Measured state of the device",
+                  ("force_N", "force_rate_N_per_s", "motor_angle_rad", "motor_velocity_rad_per_s",
+                   "torso_z_m", "trolley1_x_m", "trolley2_x_m")),
+    SeriesChannel(TOPIC_REFERENCE, "bws.Reference", "References of the controller",
+                  ("force_ref_N", "motor_angle_ref_rad", "motor_velocity_ref_rad_per_s",
+                   "torso_z_ref_m")),
+    SeriesChannel(TOPIC_CONTROL, "bws.Control", "Control torque and its parts",
+                  ("torque_Nm", "torque_pd_Nm", "torque_comp_Nm")),
+    SeriesChannel(TOPIC_ERRORS, "bws.TrackingError", "Tracking errors",
+                  ("force_error_N", "s_a_rad_per_s", "s_p_N_per_s")),
+    SeriesChannel(TOPIC_ESTIMATES, "bws.Estimates", "Adaptive parameter estimates a_hat (A11)",
+                  tuple(f"a_hat_{i}" for i in range(1, 9))),
+)
+SERIES_TOPICS = tuple(c.topic for c in SERIES_CHANNELS)
+
+METRICS_SCHEMA: dict[str, Any] = {
+    "title": "bws.Metrics",
+    "description": "Metrics of the run, written once at its end (see bws_mj.loop.simulate)",
+    "type": "object",
+    "properties": {
+        "timestamp": dict(_TIME_SCHEMA, description="simulated time at the end of the run"),
+        "ended": {"type": "string", "description": "completed, diverged, interrupted or error"},
+        "stable": {"type": "boolean"},
+        "simulated_s": {"type": "number", "description": "simulated time reached [s]"},
+        "control_rate_hz": {"type": "number"},
+        "max_force_error_N": {"type": "number"},
+        "rms_force_error_N": {"type": "number"},
+        "message": {"type": "string"},
+    },
+}
+
+#: foxglove.CompressedVideo (field names as the official JSON schema has them).
+COMPRESSED_VIDEO_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.CompressedVideo",
+    "description": "A single frame of a compressed video bitstream",
+    "type": "object",
+    "properties": {
+        "timestamp": dict(_TIME_SCHEMA, description="Timestamp of video frame"),
+        "frame_id": {"type": "string", "description": "Frame of reference for the video"},
+        "data": {"type": "string", "contentEncoding": "base64",
+                 "description": "Compressed video frame data (H.264: Annex B, one frame, no B-frames)"},
+        "format": {"type": "string", "description": "Video format: h264, h265, vp9 or av1"},
+    },
+}
+
+_VECTOR3 = {"title": "foxglove.Vector3", "type": "object",
+            "properties": {k: {"type": "number"} for k in ("x", "y", "z")}}
+_QUATERNION = {"title": "foxglove.Quaternion", "type": "object",
+               "properties": {k: {"type": "number"} for k in ("x", "y", "z", "w")}}
+
+#: foxglove.FrameTransforms (field names as the official JSON schema has them).
+FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.FrameTransforms",
+    "description": "An array of FrameTransform messages",
+    "type": "object",
+    "properties": {
+        "transforms": {
+            "type": "array",
+            "description": "Array of transforms",
+            "items": {
+                "title": "foxglove.FrameTransform",
+                "description": "A transform between two reference frames in 3D space",
+                "type": "object",
+                "properties": {
+                    "timestamp": dict(_TIME_SCHEMA, description="Timestamp of transform"),
+                    "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
+                    "child_frame_id": {"type": "string", "description": "Name of the child frame"},
+                    "translation": dict(_VECTOR3, description="Translation component of the transform"),
+                    "rotation": dict(_QUATERNION, description="Rotation component of the transform"),
+                },
+            },
+        }
+    },
+}
+
+
+def _log_columns() -> tuple[str, ...]:
+    from bws_mj.loop import LOG_COLUMNS
+
+    return LOG_COLUMNS
+
+
+def logged_columns(adaptive: bool) -> tuple[str, ...]:
+    """Returns the columns a run logs: those of ``RunResult.columns`` for that controller."""
+    from bws_mj.loop import BASE_COLUMNS, LOG_COLUMNS
+
+    return LOG_COLUMNS if adaptive else BASE_COLUMNS
+
+
+def time_ns(t_s: float) -> int:
+    """Returns simulated time t_s [s] as integer nanoseconds (MCAP log_time)."""
+    if not math.isfinite(t_s) or t_s < 0:
+        raise ValueError(f"log time must be a finite number of seconds >= 0, got {t_s!r}")
+    return int(round(t_s * 1e9))
+
+
+def _stamp(ns: int) -> dict[str, int]:
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def _clean(x: Any) -> Any:
+    """Returns x with non-finite floats as None and numpy scalars/arrays as Python values."""
+    if isinstance(x, np.ndarray):
+        x = x.tolist()
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, Mapping):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def _dumps(obj: Any) -> bytes:
+    return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":")).encode()
+
+
+def git_commit() -> str:
+    """Returns the git commit of the bws-mj source tree, "unknown" where there is none."""
+    try:
+        here = Path(__file__).resolve().parent
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5,
+        )
+        commit = out.stdout.strip()
+        if out.returncode != 0 or not commit:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+            capture_output=True, text=True, timeout=5,
+        )
+        if dirty.returncode == 0 and dirty.stdout.strip():
+            commit += "-dirty"
+        return commit
+    except Exception:  # noqa: BLE001 - a missing git or repository must never fail a run
+        return "unknown"
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Holds SIGINT/SIGTERM off while the block runs; they are delivered when it ends."""
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    except (AttributeError, ValueError, OSError):  # no POSIX signal masks here
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+class RunLogger:
+    """Returns a context manager that streams one run into an MCAP file.
+
+    ``on_rows(rows)`` takes log rows of ``bws_mj.loop.LOG_COLUMNS`` (n, 26) as
+    ``simulate`` computes them; ``finish(result)`` writes the metrics; leaving the
+    ``with`` block always closes the file readably and, if ``finish`` was not called,
+    records how the run ended ("interrupted" on KeyboardInterrupt, else "error").
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        params: Any,
+        scenario: Any,
+        controller: Any,
+        plant: Any,
+        plant_options: Mapping[str, Any] | None = None,
+        argv: Sequence[str] | None = None,
+        chunk_size_bytes: int = CHUNK_SIZE_BYTES,
+        bulk: bool | None = None,
+    ):
+        self.path = Path(path)
+        self.params = params
+        self.scenario = scenario
+        self.controller = str(getattr(controller, "name", controller))
+        self.plant = str(getattr(plant, "name", plant))
+        self.plant_options = dict(plant_options or {})
+        self.argv = [str(a) for a in (argv if argv is not None else sys.argv)]
+        self.chunk_size_bytes = int(chunk_size_bytes)
+        self.adaptive = self.controller == "adaptive"
+        #: Whether rows go in through the fast path (byte-identical to Writer.add_message).
+        self.bulk = _BULK_AVAILABLE if bulk is None else bool(bulk) and _BULK_AVAILABLE
+        self.columns = logged_columns(self.adaptive)
+        self.rows_logged = 0
+        self.last_t_s: float | None = None
+        self.ended: str | None = None
+        self._fh: Any = None
+        self._writer: Any = None
+        self._channels: dict[str, int] = {}
+        self._series: list[tuple[int, str, Any]] = []  # (channel, %s template, getter)
+        self._used: list[int] = []  # columns of LOG_COLUMNS that some channel logs
+
+    # -- opening and closing ----------------------------------------------------------
+    def __enter__(self) -> "RunLogger":
+        self.open()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if self._writer is not None and self.ended is None:
+            if exc_type is None:
+                how, msg = "completed", "the logger closed without metrics"
+            elif issubclass(exc_type, KeyboardInterrupt):
+                how, msg = "interrupted", "interrupted"
+            else:
+                how, msg = "error", f"{exc_type.__name__}: {exc}"
+            self._write_end({"ended": how, "message": msg, "simulated_s": self._last_t_s()})
+        self.close()
+        return False
+
+    def open(self) -> None:
+        """Creates the file and writes the header, schemas, channels and run metadata."""
+        from mcap.writer import CompressionType, IndexType, Writer
+
+        try:
+            self._fh = open(self.path, "wb")
+        except OSError as exc:
+            raise McapError(f"cannot write MCAP file {str(self.path)!r}: {exc.strerror}") from None
+        self._writer = Writer(
+            self._fh, chunk_size=self.chunk_size_bytes, compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL, use_chunking=True, use_statistics=True,
+            use_summary_offsets=True, repeat_channels=True, repeat_schemas=True,
+        )
+        self._writer.start(profile="", library=f"bws-mj/{__version__} {_mcap_library()}")
+        log_cols = _log_columns()
+        self._used = [log_cols.index(c) for c in self.columns]
+        order: list[int] = []  # per row: columns of [timestamp, *LOG_COLUMNS], message by message
+        row_tmpl: list[str] = []
+        for ch in SERIES_CHANNELS:
+            if ch.topic == TOPIC_ESTIMATES and not self.adaptive:
+                continue  # the model-based controller has no estimates (a is fixed)
+            cid = self._register(ch.topic, ch.schema())
+            # Simulated time t_s [s] exactly (log_time is it rounded to ns) goes on the state.
+            names = (("t_s",) if ch.topic == TOPIC_STATE else ()) + ch.columns
+            # %r of a Python float is its shortest repr, which JSON reads back exactly.
+            row_tmpl.append('{"timestamp":%s' + "".join(f',"{n}":%r' for n in names) + "}")
+            head = '{"timestamp":{"sec":%d,"nsec":%d}'
+            tmpl_s = head + "".join(f',"{n}":%s' for n in names) + "}"
+            idx = [self.columns.index(n) for n in names]  # into the used columns
+            self._series.append((cid, tmpl_s, operator.itemgetter(*idx)))
+            order += [0] + [1 + log_cols.index(n) for n in names]
+        self._order = np.array(order)
+        self._row_tmpl = "\n".join(row_tmpl) + "\n"  # JSON text here never holds a newline
+        self._batch_tmpl: dict[int, str] = {}
+        self._row_cids = [cid for cid, _, _ in self._series]
+        self._register(TOPIC_METRICS, METRICS_SCHEMA)
+        self._write_start_metadata()
+        self._flush()
+
+    def close(self) -> None:
+        """Writes the summary and index and closes the file (idempotent)."""
+        if self._writer is None:
+            return
+        with _signals_held():
+            try:
+                self._writer.finish()
+            finally:
+                self._writer = None
+                self._fh.close()
+                self._fh = None
+
+    # -- time series --------------------------------------------------------------------
+    def on_rows(self, rows: np.ndarray) -> None:
+        """Writes one message per row on each time-series channel, then flushes a chunk.
+
+        ``rows`` (n, len(LOG_COLUMNS)): columns of ``bws_mj.loop.LOG_COLUMNS``, t_s first.
+        """
+        self._require_open()
+        rows = np.asarray(rows, dtype=float)
+        ncol = len(_log_columns())
+        if rows.ndim != 2 or rows.shape[1] != ncol:
+            raise ValueError(f"rows must have shape (n, {ncol}), got {rows.shape}")
+        if rows.shape[0] == 0:
+            return
+        t = rows[:, 0]
+        if not (np.all(np.isfinite(t)) and t[0] >= 0):
+            raise ValueError("row times t_s must be finite and >= 0")
+        msgs = self._messages(rows)
+        with _signals_held():
+            if self.bulk:
+                _add_messages_bulk(self._writer, msgs, self.chunk_size_bytes)
+            else:
+                add = self._writer.add_message
+                for cid, n, seq, data in msgs:
+                    add(cid, n, data, n, seq)
+            self.rows_logged += rows.shape[0]
+            self.last_t_s = float(t[-1])
+            self._flush()
+
+    def _messages(self, rows: np.ndarray) -> list[tuple[int, int, int, bytes]]:
+        """Returns (channel id, log time [ns], sequence, JSON) of each row's messages, row-major.
+
+        Row-major order means every complete chunk holds whole rows of every channel (up
+        to the one row where a size-limited chunk is cut).
+        """
+        n_rows = rows.shape[0]
+        ns_arr = np.rint(rows[:, 0] * 1e9).astype(np.int64)
+        ns = ns_arr.tolist()
+        seq0 = self.rows_logged
+        cids = self._row_cids
+        k = len(cids)
+        if np.all(np.isfinite(rows[:, self._used])):
+            # One %-format for the whole batch: the cost is float repr, not Python overhead.
+            aug = np.empty((n_rows, 1 + rows.shape[1]), dtype=object)
+            aug[:, 0] = ['{"sec":%d,"nsec":%d}' % divmod(n, 1_000_000_000) for n in ns]
+            aug[:, 1:] = rows  # Python floats
+            tmpl = self._batch_tmpl.get(n_rows)
+            if tmpl is None:
+                tmpl = self._batch_tmpl[n_rows] = self._row_tmpl * n_rows
+            datas = (tmpl % tuple(aug[:, self._order].ravel().tolist())).encode().split(b"\n")
+            return [(cids[j % k], ns[j // k], seq0 + j // k, datas[j]) for j in range(n_rows * k)]
+        # JSON has no NaN or Infinity: those become null
+        vals = [[repr(v) if math.isfinite(v) else "null" for v in r] for r in rows[:, self._used].tolist()]
+        return [
+            (cid, n, seq0 + i, (tmpl_s % ((n // 1_000_000_000, n % 1_000_000_000) + get(v))).encode())
+            for i, (n, v) in enumerate(zip(ns, vals))
+            for cid, tmpl_s, get in self._series
+        ]
+
+    # -- end of the run -----------------------------------------------------------------
+    def finish(self, result: Any) -> None:
+        """Writes the run's metrics (``result.metrics``, incl. "ended") on /bws/metrics."""
+        self._require_open()
+        metrics = dict(getattr(result, "metrics", result))
+        self._write_end(metrics)
+
+    def _write_end(self, metrics: Mapping[str, Any]) -> None:
+        metrics = dict(metrics)
+        t_end = metrics.get("simulated_s")
+        if not isinstance(t_end, (int, float)) or not math.isfinite(t_end) or t_end < 0:
+            t_end = self._last_t_s()
+        ns = time_ns(float(t_end))
+        msg = {"timestamp": _stamp(ns), **metrics}
+        with _signals_held():
+            self._writer.add_message(self._channels[TOPIC_METRICS], ns, _dumps(msg), ns, 0)
+            self._writer.add_metadata("bws.end", {
+                "ended": str(metrics.get("ended", "unknown")),
+                "message": str(metrics.get("message", "")),
+                "simulated_s": repr(float(t_end)),
+                "rows_logged": str(self.rows_logged),
+                "metrics_json": _dumps(metrics).decode(),
+            })
+            self._flush()
+        self.ended = str(metrics.get("ended", "unknown"))
+
+    # -- other channels for bws render ----------------------------------------------------
+    def log_video_frame(self, t_s: float, data: bytes, *, frame_id: str = "camera",
+                        format: str = "h264") -> None:
+        """Writes one compressed video frame (foxglove.CompressedVideo) on /bws/video.
+
+        ``data``: one frame of Annex-B H.264 (no B-frames; key frames carry SPS/PPS).
+        """
+        self._require_open()
+        ns = time_ns(float(t_s))
+        msg = {"timestamp": _stamp(ns), "frame_id": str(frame_id),
+               "data": base64.b64encode(bytes(data)).decode("ascii"), "format": str(format)}
+        cid = self._channel(TOPIC_VIDEO, COMPRESSED_VIDEO_SCHEMA)
+        with _signals_held():
+            self._writer.add_message(cid, ns, _dumps(msg), ns, 0)
+
+    def log_frame_transforms(self, t_s: float, transforms: Sequence[Mapping[str, Any]]) -> None:
+        """Writes poses of frames (foxglove.FrameTransforms) on /bws/transforms.
+
+        Each transform: parent_frame_id, child_frame_id, translation {x, y, z} [m],
+        rotation {x, y, z, w} (unit quaternion); its timestamp defaults to t_s.
+        """
+        self._require_open()
+        ns = time_ns(float(t_s))
+        out = []
+        for i, tf in enumerate(transforms):
+            try:
+                item = {
+                    "timestamp": tf.get("timestamp", _stamp(ns)),
+                    "parent_frame_id": str(tf["parent_frame_id"]),
+                    "child_frame_id": str(tf["child_frame_id"]),
+                    "translation": {k: float(tf["translation"][k]) for k in ("x", "y", "z")},
+                    "rotation": {k: float(tf["rotation"][k]) for k in ("x", "y", "z", "w")},
+                }
+            except (KeyError, TypeError) as exc:
+                raise ValueError(
+                    f"transform {i} needs parent_frame_id, child_frame_id, translation {{x,y,z}} "
+                    f"and rotation {{x,y,z,w}}; missing {exc}"
+                ) from None
+            out.append(item)
+        cid = self._channel(TOPIC_TRANSFORMS, FRAME_TRANSFORMS_SCHEMA)
+        with _signals_held():
+            self._writer.add_message(cid, ns, _dumps({"transforms": out}), ns, 0)
+
+    def flush(self) -> None:
+        """Closes the chunk in progress and hands everything written to the OS."""
+        self._require_open()
+        with _signals_held():
+            self._flush()
+
+    # -- internals ----------------------------------------------------------------------
+    def _require_open(self) -> None:
+        if self._writer is None:
+            raise McapError(f"MCAP file {str(self.path)!r} is not open (use RunLogger as a context manager)")
+
+    def _last_t_s(self) -> float:
+        return 0.0 if self.last_t_s is None else float(self.last_t_s)
+
+    def _register(self, topic: str, schema: Mapping[str, Any]) -> int:
+        sid = self._writer.register_schema(
+            name=schema["title"], encoding=SCHEMA_ENCODING, data=json.dumps(schema).encode()
+        )
+        cid = self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=sid)
+        self._channels[topic] = cid
+        return cid
+
+    def _channel(self, topic: str, schema: Mapping[str, Any]) -> int:
+        if topic not in self._channels:
+            with _signals_held():
+                self._register(topic, schema)
+        return self._channels[topic]
+
+    def _flush(self) -> None:
+        self._writer.flush()  # closes the chunk, writes its message indexes, flushes the stream
+
+    def _write_start_metadata(self) -> None:
+        w = self._writer
+        w.add_metadata("bws.run", {
+            "bws_mj_version": __version__,
+            "git_commit": git_commit(),
+            "command_line": shlex.join(self.argv),
+            "argv_json": json.dumps(self.argv),
+            "controller": self.controller,
+            "plant": self.plant,
+            "columns_json": json.dumps(list(self.columns)),
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "python": sys.version.split()[0],
+            "mcap_library": _mcap_library(),
+        })
+        params = self.params.to_dict() if hasattr(self.params, "to_dict") else dict(self.params)
+        w.add_metadata("bws.parameters", {
+            f"{sec}.{name}": json.dumps(_clean(v)) for sec, fields in params.items()
+            for name, v in fields.items()
+        })
+        scen = {"reference": getattr(self.scenario, "reference", None),
+                "compensation": getattr(self.scenario, "compensation", None),
+                "duration_s": getattr(self.scenario, "duration_s", None)}
+        try:
+            win = self.scenario.evaluation_window(self.params)
+            scen["evaluation_window_s"] = [float(win[0]), float(win[1])]
+        except Exception:  # noqa: BLE001 - metadata is best effort beyond the three fields
+            pass
+        w.add_metadata("bws.scenario", {k: json.dumps(_clean(v)) for k, v in scen.items()})
+        w.add_metadata("bws.plant_options",
+                       {str(k): json.dumps(_clean(v), default=str) for k, v in self.plant_options.items()})
+
+
+
+def _bulk_available() -> bool:
+    try:
+        from mcap._chunk_builder import ChunkBuilder
+        from mcap.writer import Writer
+    except ImportError:  # pragma: no cover
+        return False
+    try:
+        cb = ChunkBuilder()
+        return (callable(getattr(Writer, "_Writer__finalize_chunk", None))
+                and hasattr(cb.record_writer, "_buffer") and hasattr(cb, "message_indices")
+                and hasattr(cb, "num_messages"))
+    except Exception:  # noqa: BLE001 - any other mcap version: use the public API
+        return False
+
+
+def _message_index(channel_id: int) -> Any:
+    """Returns an empty MessageIndex record that writes its entries in one call."""
+    global _PackedMessageIndex
+    if _PackedMessageIndex is None:
+        from mcap.opcode import Opcode
+        from mcap.records import MessageIndex
+
+        class _Packed(MessageIndex):
+            def write(self, stream: Any) -> None:  # the bytes of MessageIndex.write
+                stream.start_record(Opcode.MESSAGE_INDEX)
+                stream.write2(self.channel_id)
+                stream.write4(len(self.records) * 16)
+                stream.write(np.asarray(self.records, dtype="<u8").reshape(-1).tobytes())
+                stream.finish_record()
+
+        _PackedMessageIndex = _Packed
+    return _PackedMessageIndex(channel_id=channel_id, records=[])
+
+
+_PackedMessageIndex: Any = None
+_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
+_MESSAGE_OPCODE = 0x05
+
+
+def _add_messages_bulk(writer: Any, msgs: Sequence[tuple[int, int, int, bytes]], chunk_size: int) -> None:
+    """Appends messages to the writer's open chunk as ``Writer.add_message`` would, faster.
+
+    Writes the same bytes, message indexes and statistics as calling
+    ``add_message(channel_id, log_time, data, log_time, sequence)`` for each message in
+    turn (mcap-python 1.x internals; a test compares both byte for byte). ``msgs``:
+    (channel id, log time [ns], sequence, JSON bytes).
+    """
+    stats = writer._Writer__statistics
+    cb = writer._Writer__chunk_builder
+    finalize = writer._Writer__finalize_chunk
+    pack = _MESSAGE_HEADER.pack
+    indices = cb.message_indices
+
+    def account(seg: Sequence[tuple[int, int, int, bytes]]) -> None:
+        # The statistics and chunk times add_message keeps, for a run of messages at once.
+        lo = min(m[1] for m in seg)
+        hi = max(m[1] for m in seg)
+        stats.message_start_time = lo if stats.message_count == 0 else min(lo, stats.message_start_time)
+        stats.message_end_time = max(hi, stats.message_end_time)
+        stats.message_count += len(seg)
+        for cid, count in Counter(m[0] for m in seg).items():
+            stats.channel_message_counts[cid] += count
+        cb.message_start_time = lo if cb.num_messages == 0 else min(lo, cb.message_start_time)
+        cb.message_end_time = max(hi, cb.message_end_time)
+        cb.num_messages += len(seg)
+
+    parts: list[bytes] = []
+    offset = cb.record_writer.count
+    i0 = 0
+    for i, (cid, n, seq, data) in enumerate(msgs):
+        index = indices.get(cid)
+        if index is None:
+            index = indices[cid] = _message_index(cid)
+        index.records.append((n, offset))
+        parts.append(pack(_MESSAGE_OPCODE, 22 + len(data), cid, seq, n, n))
+        parts.append(data)
+        offset += 31 + len(data)
+        if offset > chunk_size:  # Writer closes the chunk after the message that overflows it
+            cb.record_writer._buffer.write(b"".join(parts))
+            parts.clear()
+            account(msgs[i0 : i + 1])
+            i0 = i + 1
+            finalize()
+            indices = cb.message_indices
+            offset = cb.record_writer.count
+    if parts:
+        cb.record_writer._buffer.write(b"".join(parts))
+        account(msgs[i0:])
+
+
+_BULK_AVAILABLE = _bulk_available()
+
+
+def _mcap_library() -> str:
+    try:
+        from mcap.writer import LIBRARY_IDENTIFIER
+
+        return str(LIBRARY_IDENTIFIER)
+    except ImportError:  # pragma: no cover
+        return "mcap-python"
+
+
+# ----------------------------------------------------------------------------------------
+# Reading (bws inspect, bws export)
+# ----------------------------------------------------------------------------------------
+
+_FOOTER_BYTES = 1 + 8 + 20  # opcode, record length, summary_start, summary_offset_start, crc
+
+
+@dataclass
+class ChannelInfo:
+    """Returns what a file holds on one channel."""
+
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    message_count: int
+
+
+@dataclass
+class McapInfo:
+    """Returns the contents of an MCAP file: channels, counts, time range and metadata.
+
+    ``complete`` is False for a file without footer and summary (its writer was killed);
+    then the figures are those of the complete chunks read back (``recover=True``).
+    """
+
+    path: Path
+    size_bytes: int
+    complete: bool
+    library: str
+    profile: str
+    channels: list[ChannelInfo]
+    metadata: dict[str, dict[str, str]]
+    message_count: int
+    start_ns: int | None
+    end_ns: int | None
+    chunk_count: int
+    compression: list[str]
+    problem: str = ""
+
+    def channel(self, topic: str) -> ChannelInfo | None:
+        """Returns the channel with that topic, None if the file has none."""
+        return next((c for c in self.channels if c.topic == topic), None)
+
+    @property
+    def ended(self) -> str:
+        """Returns how the run ended (from the ``bws.end`` metadata), "unknown" without it."""
+        return self.metadata.get("bws.end", {}).get("ended", "unknown")
+
+
+@dataclass
+class _Scan:
+    header: Any = None
+    schemas: dict[int, Any] = field(default_factory=dict)
+    channels: dict[int, Any] = field(default_factory=dict)
+    metadata: list[Any] = field(default_factory=list)
+    counts: dict[int, int] = field(default_factory=dict)
+    start_ns: int | None = None
+    end_ns: int | None = None
+    chunks: int = 0
+    compression: set[str] = field(default_factory=set)
+    footer: bool = False
+    error: str = ""
+
+
+def _check_file(path: Path) -> tuple[int, bool]:
+    """Returns (size in bytes, has a footer) of an MCAP file; McapError if it is none."""
+    if not path.exists():
+        raise McapError(f"no such file: {str(path)!r} (give an MCAP file, e.g. OUT/run.mcap of `bws simulate`)")
+    if not path.is_file():
+        raise McapError(f"{str(path)!r} is not a file (give an MCAP file, e.g. OUT/run.mcap)")
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(len(MCAP_MAGIC))
+            tail = b""
+            if size >= 2 * len(MCAP_MAGIC) + _FOOTER_BYTES:
+                f.seek(-(len(MCAP_MAGIC) + _FOOTER_BYTES), os.SEEK_END)
+                tail = f.read()
+    except OSError as exc:
+        raise McapError(f"cannot read {str(path)!r}: {exc.strerror}") from None
+    if head != MCAP_MAGIC:
+        raise McapError(
+            f"{str(path)!r} is not an MCAP file: it does not start with the MCAP magic bytes "
+            f"(valid: an .mcap file such as OUT/run.mcap written by `bws simulate`)"
+        )
+    complete = (
+        len(tail) == len(MCAP_MAGIC) + _FOOTER_BYTES
+        and tail.endswith(MCAP_MAGIC)
+        and tail[0] == 0x02
+        and struct.unpack("<Q", tail[1:9])[0] == 20
+    )
+    return size, complete
+
+
+def _scan(path: Path, *, messages: Any = None) -> _Scan:
+    """Returns what a sequential read finds, stopping at the first incomplete record.
+
+    ``messages(channel, message)`` is called for each message of each complete chunk
+    (CRC-checked), in file order.
+    """
+    from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    sc = _Scan()
+
+    def take(rec: Any) -> None:
+        if isinstance(rec, Schema):
+            sc.schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            sc.channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            sc.counts[rec.channel_id] = sc.counts.get(rec.channel_id, 0) + 1
+            t = rec.log_time
+            sc.start_ns = t if sc.start_ns is None else min(sc.start_ns, t)
+            sc.end_ns = t if sc.end_ns is None else max(sc.end_ns, t)
+            if messages is not None:
+                messages(sc.channels[rec.channel_id], rec)
+
+    with open(path, "rb") as f:
+        reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Chunk):
+                    inner = breakup_chunk(rec, validate_crc=True)  # raises unless whole
+                    sc.chunks += 1
+                    sc.compression.add(rec.compression or "none")
+                    for r in inner:
+                        take(r)
+                elif isinstance(rec, Header):
+                    sc.header = rec
+                elif isinstance(rec, Metadata):
+                    sc.metadata.append(rec)
+                elif isinstance(rec, Footer):
+                    sc.footer = True
+                else:
+                    take(rec)
+        except Exception as exc:  # noqa: BLE001 - any failure ends what can be read
+            sc.error = f"{type(exc).__name__}: {exc}".rstrip(": ")
+    return sc
+
+
+def _truncated_error(path: Path, sc: _Scan) -> McapError:
+    n = sum(sc.counts.values())
+    upto = "" if sc.end_ns is None else f" up to t = {sc.end_ns / 1e9:.6f} s"
+    return McapError(
+        f"{str(path)!r} is truncated: it ends without the MCAP footer and summary (its writer "
+        f"was killed or the disk filled). {n} messages in {sc.chunks} complete chunks{upto} "
+        f"can be read back: rerun with --recover"
+    )
+
+
+def _info_from_scan(path: Path, size: int, sc: _Scan, complete: bool) -> McapInfo:
+    chans = []
+    for cid, ch in sorted(sc.channels.items()):
+        schema = sc.schemas.get(ch.schema_id)
+        chans.append(ChannelInfo(ch.topic, schema.name if schema else "", schema.encoding if schema else "",
+                                 ch.message_encoding, sc.counts.get(cid, 0)))
+    return McapInfo(
+        path=path, size_bytes=size, complete=complete,
+        library=getattr(sc.header, "library", ""), profile=getattr(sc.header, "profile", ""),
+        channels=chans, metadata={m.name: dict(m.metadata) for m in sc.metadata},
+        message_count=sum(sc.counts.values()), start_ns=sc.start_ns, end_ns=sc.end_ns,
+        chunk_count=sc.chunks, compression=sorted(sc.compression), problem=sc.error,
+    )
+
+
+def read_info(path: str | os.PathLike[str], *, recover: bool = False) -> McapInfo:
+    """Returns the channels, message counts, time range and metadata of an MCAP file.
+
+    A complete file is read through its summary and indexes (as Foxglove does); a
+    truncated one raises McapError unless ``recover``, which reads its complete chunks.
+    """
+    path = Path(path)
+    size, complete = _check_file(path)
+    if not complete:
+        sc = _scan(path)
+        if not recover:
+            raise _truncated_error(path, sc)
+        return _info_from_scan(path, size, sc, complete=False)
+    from mcap.reader import SeekingReader
+
+    try:
+        with open(path, "rb") as f:
+            reader = SeekingReader(f, validate_crcs=True)
+            header = reader.get_header()
+            summary = reader.get_summary()
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    except Exception as exc:  # noqa: BLE001
+        raise McapError(f"{str(path)!r} is a damaged MCAP file: {type(exc).__name__}: {exc}") from None
+    if summary is None or summary.statistics is None:
+        sc = _scan(path)  # a valid file without summary: count by reading it through
+        return _info_from_scan(path, size, sc, complete=True)
+    st = summary.statistics
+    chans = []
+    for cid, ch in sorted(summary.channels.items()):
+        schema = summary.schemas.get(ch.schema_id)
+        chans.append(ChannelInfo(ch.topic, schema.name if schema else "", schema.encoding if schema else "",
+                                 ch.message_encoding, int(st.channel_message_counts.get(cid, 0))))
+    n = int(st.message_count)
+    return McapInfo(
+        path=path, size_bytes=size, complete=True, library=header.library, profile=header.profile,
+        channels=chans, metadata=metadata, message_count=n,
+        start_ns=int(st.message_start_time) if n else None, end_ns=int(st.message_end_time) if n else None,
+        chunk_count=len(summary.chunk_indexes),
+        compression=sorted({ci.compression or "none" for ci in summary.chunk_indexes}),
+    )
+
+
+def iter_messages(
+    path: str | os.PathLike[str], *, topics: Sequence[str] | None = None, recover: bool = False,
+) -> Iterator[tuple[str, int, Any]]:
+    """Yields (topic, log time [ns], decoded JSON message) in file order (per topic: time order).
+
+    Raises McapError for a file that is not MCAP, truncated (unless ``recover``) or damaged.
+    """
+    path = Path(path)
+    size, complete = _check_file(path)
+    wanted = None if topics is None else set(topics)
+    if complete:
+        from mcap.reader import SeekingReader
+
+        try:
+            with open(path, "rb") as f:
+                reader = SeekingReader(f, validate_crcs=True)
+                for _schema, ch, msg in reader.iter_messages(topics=wanted, log_time_order=False):
+                    yield ch.topic, msg.log_time, _decode(ch, msg)
+        except McapError:
+            raise
+        except Exception as exc:  # noqa: BLE001
+            raise McapError(f"{str(path)!r} is a damaged MCAP file: {type(exc).__name__}: {exc}") from None
+        return
+    got: list[tuple[str, int, Any]] = []
+
+    def keep(ch: Any, msg: Any) -> None:
+        if wanted is None or ch.topic in wanted:
+            got.append((ch.topic, msg.log_time, _decode(ch, msg)))
+
+    sc = _scan(path, messages=keep)
+    if not recover:
+        raise _truncated_error(path, sc)
+    yield from got
+
+
+def _decode(ch: Any, msg: Any) -> Any:
+    if ch.message_encoding != MESSAGE_ENCODING:
+        return msg.data
+    try:
+        return json.loads(msg.data)
+    except ValueError as exc:
+        raise McapError(f"message on {ch.topic} at log time {msg.log_time} ns is not JSON: {exc}") from None
+
+
+@dataclass
+class McapTimeseries:
+    """Returns the time series of a bws MCAP file: columns as logged, rows, metrics."""
+
+    columns: tuple[str, ...]
+    data: np.ndarray  # (n_rows, len(columns)); NaN where a value was not finite
+    metrics: dict[str, Any] | None
+    info: McapInfo
+
+    def column(self, name: str) -> np.ndarray:
+        """Returns one column by name."""
+        return self.data[:, self.columns.index(name)]
+
+
+def read_timeseries(path: str | os.PathLike[str], *, recover: bool = False) -> McapTimeseries:
+    """Returns the logged time series (the columns of ``RunResult.columns``) of a bws MCAP file.
+
+    Rows are matched across channels by log time; for a recovered file whose last chunk
+    cut a row, only the rows every channel holds are returned.
+    """
+    info = read_info(path, recover=recover)
+    cols: tuple[str, ...] | None = None
+    raw = info.metadata.get("bws.run", {}).get("columns_json")
+    if raw:
+        try:
+            cols = tuple(json.loads(raw))
+        except ValueError:
+            cols = None
+    present = [c for c in SERIES_CHANNELS if info.channel(c.topic) is not None]
+    if not present:
+        raise McapError(
+            f"{str(path)!r} holds no bws time series (no channel among {', '.join(SERIES_TOPICS)})"
+        )
+    if cols is None:
+        cols = ("t_s",) + tuple(c for ch in present for c in ch.columns)
+    where: dict[str, str] = {"t_s": TOPIC_STATE}
+    for ch in SERIES_CHANNELS:
+        for c in ch.columns:
+            where[c] = ch.topic
+    missing = [c for c in cols if c not in where or info.channel(where[c]) is None]
+    if missing:
+        raise McapError(f"{str(path)!r} lacks the channels of logged columns {', '.join(missing)}")
+    topics = sorted({where[c] for c in cols})
+    per: dict[str, list[tuple[int, Any]]] = {t: [] for t in topics}
+    metrics = None
+    for topic, t_ns, msg in iter_messages(path, topics=topics + [TOPIC_METRICS], recover=recover):
+        if topic == TOPIC_METRICS:
+            metrics = msg
+        else:
+            per[topic].append((t_ns, msg))
+    n = min(len(v) for v in per.values())
+    times = [t for t, _ in per[topics[0]][:n]]
+    for t in topics[1:]:
+        if [x for x, _ in per[t][:n]] != times:
+            raise McapError(f"{str(path)!r}: channel {t} does not have one message per logged row")
+    data = np.empty((n, len(cols)))
+    for j, c in enumerate(cols):
+        msgs = per[where[c]]
+        vals = [m.get(c) for _, m in msgs[:n]]
+        data[:, j] = [np.nan if v is None else v for v in vals]
+    if isinstance(metrics, dict):
+        metrics = {k: v for k, v in metrics.items() if k != "timestamp"}
+    return McapTimeseries(columns=cols, data=data, metrics=metrics, info=info)
