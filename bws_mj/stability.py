@@ -1,93 +1,352 @@
-"""Returns stability figures of the sampled closed loop (model-based law on the lumped plant).
+"""Returns stability figures of the closed loop: continuous eigenvalues and the sampled map.
 
-The closed loop as implemented (exact ZOH plant, the controller's own discrete steps of
-:mod:`controllers.kernel`) is linear in z = [phi, x_w, phi', x_w', theta_ad,
-theta_ad'(k-1)] once the references and the torso motion are set to zero. Its one-period
-map is assembled column by column from the very code the simulations run, so the
-figures here describe the implementation, not an idealisation of it. The adaptive law is
-linearised with its estimates frozen (at a_hat(0) unless given).
+Continuous time (Section 5.1 made numeric): the model-based law (A6)-(A8) on the lumped
+plant (1) is linear in x = [phi, x_w, phi', x_w', theta_ad] (theta_ad'' is the time
+derivative of the set velocity (A7) along the plant, an analytic chain rule, so it is no
+state). :func:`continuous_matrix` assembles A_cl from the plant matrices;
+:func:`closed_loop_rhs` is an independent scalar implementation (task-coordinate plant
+(A5), the control law written out, theta_ad'' by a directional difference) used to check
+it by finite differences.
+
+Sampled (as implemented): the exact ZOH plant and the controller's own discrete steps of
+:mod:`controllers.kernel` are linear in z = [phi, x_w, phi', x_w', theta_ad,
+theta_ad'(k-1), extra controller states] once the references and the torso motion are
+zero. Its one-period map is assembled column by column from the very code the
+simulations run, so the figures describe the implementation, not an idealisation of it.
+The adaptive law is linearised with its estimates frozen (at a_hat(0) unless given).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
+import scipy.linalg
 
-from bws_mj.lumped import Discretization, lumped_step
+from bws_mj.errors import ScenarioError
+from bws_mj.lumped import Discretization, lumped_step, rhs, rhs_task, state_space
 from bws_mj.params import ParamSet
+from bws_mj.scenarios import SV_MASK_Z, reference, torso
 from controllers import kernel
-from controllers.base import make_controller
+from controllers.base import Controller, make_controller
 
 #: Rates [Hz] searched for the minimum stable control rate.
 RATE_SEARCH_HZ = (10.0, 1.0e8)
 #: Default rate = the smallest of 1, 2, 5 x 10^n Hz at or above this factor x the minimum.
 DEFAULT_RATE_MARGIN = 2.0
 N_Z = 6
+CONTINUOUS_LABELS = ("phi_rad", "x_w_m", "phi_dot_rad_per_s", "x_w_dot_m_per_s", "theta_ad_rad")
+SAMPLED_LABELS = CONTINUOUS_LABELS + ("theta_ad_dot_prev_rad_per_s",)
+#: Controllers this module can build by name (the paper's two and the force-integral one).
+ANALYSABLE = ("model-based", "adaptive", "force-integral")
+
+ControllerSpec = str | Callable[[ParamSet, float], Controller]
+
+
+def build_controller(controller: ControllerSpec, params: ParamSet, period_s: float) -> Controller:
+    """Returns a controller from a name of ANALYSABLE or a factory(params, period_s)."""
+    if callable(controller):
+        return controller(params, period_s)
+    if controller == "force-integral":
+        from controllers.force_integral import ForceIntegralController
+
+        return ForceIntegralController(params, period_s)
+    if controller not in ANALYSABLE:
+        raise ScenarioError(f"unknown controller {controller!r}; valid: {', '.join(ANALYSABLE)}")
+    return make_controller(controller, params, period_s)
+
+
+def _controller_a(params: ParamSet, controller: str, estimates: np.ndarray | None) -> np.ndarray:
+    if estimates is not None:
+        return np.asarray(estimates, float)
+    a = params.device.a_vector()
+    if controller == "adaptive":
+        return a * params.adaptation.initial_estimate_ratio
+    return a
+
+
+# --------------------------------------------------------------------------- continuous
+
+
+def continuous_matrix(
+    params: ParamSet, controller: str = "model-based", estimates: np.ndarray | None = None
+) -> np.ndarray:
+    """Returns A_cl (5x5) of x' = A_cl x for x = CONTINUOUS_LABELS (references, torso zero).
+
+    Implements the plant (1) with u of (A6), (A8), the set velocity (A7) and
+    theta_ad'' = d/dt (A7) by the chain rule. The controller uses ``estimates`` (8,) for a
+    (default: nominal a; a_hat(0) for "adaptive", frozen); "force-integral" is covered by
+    the sampled analysis only.
+    """
+    if controller not in ("model-based", "adaptive"):
+        raise ScenarioError(
+            f"continuous eigenvalues are built for model-based and adaptive, not {controller!r}"
+        )
+    dev, g = params.device, params.gains
+    a1, a2, a3, a4, a5, a6, a7, a8 = _controller_a(params, controller, estimates)
+    r, kl = dev.r_m_per_rad, dev.rope_stiffness_n_per_m
+    la, lp, kda, kdp = g.lambda_a, g.lambda_p, g.k_da, g.k_dp
+    A, Bu, _ = state_space(dev)
+    n = 5
+    E = np.eye(n)
+    th_a, dth_a, th_ad = E[0], E[2], E[4]
+    th_p, dth_p = 2 * kl * E[1], 2 * kl * E[3]
+    ddth_p = np.zeros(n)
+    ddth_p[:4] = 2 * kl * A[3]  # Bu[3] = 0: the force acceleration does not see u
+    # (A2), (A4) with zero references: e_p = -theta_p.
+    e_p, de_p, dde_p = -th_p, -dth_p, -ddth_p
+    s_p, ds_p = de_p + lp * e_p, dde_p + lp * de_p
+    dv_p, ddv_p = lp * de_p, lp * dde_p
+    # (A7) and its derivative along the trajectory.
+    c = 1.0 / (a4 * r)
+    dth_ad = c * (0.5 * a2 * dv_p + 0.5 * a5 * dth_p - a6 * r * th_a
+                  + (0.5 * a7 + 2.0) * th_p + kdp * s_p)
+    ddth_ad = c * (0.5 * a2 * ddv_p + 0.5 * a5 * ddth_p - a6 * r * dth_a
+                   + (0.5 * a7 + 2.0) * dth_p + kdp * ds_p)
+    e_a, de_a = th_ad - th_a, dth_ad - dth_a
+    s_a, dv_a = de_a + la * e_a, ddth_ad + la * de_a
+    u = (kda * s_a + a1 * dv_a + a3 * dth_a + a4 * r * r * dth_a - 0.5 * a5 * r * dth_p
+         + a6 * r * r * th_a - 0.5 * a7 * r * th_p)
+    Acl = np.zeros((n, n))
+    Acl[:4, :4] = A
+    Acl[:4] += np.outer(Bu, u)
+    Acl[4] = dth_ad
+    return Acl
+
+
+def closed_loop_rhs(
+    t: float,
+    x: np.ndarray,
+    params: ParamSet,
+    *,
+    sv: np.ndarray | None = None,
+    estimates: np.ndarray | None = None,
+) -> np.ndarray:
+    """Returns x' (5,) of the continuous model-based closed loop for x = CONTINUOUS_LABELS.
+
+    An implementation independent of :func:`continuous_matrix`: the plant is
+    :func:`bws_mj.lumped.rhs` (Eq. (1)), the law is (A1)-(A8) written out on the task
+    coordinates of (15), and theta_ad'' is the central difference of (A7) along the flow
+    of (A5) (exact for this affine map up to the reference's curvature). ``sv`` is a
+    scenario vector (references, torso motion and its mask); None: all zero.
+    """
+    dev, g = params.device, params.gains
+    a = _controller_a(params, "model-based", estimates)
+    r, kl = dev.r_m_per_rad, dev.rope_stiffness_n_per_m
+    zp, ref = np.zeros(3), np.zeros(3)
+    mask = np.zeros(3)
+    if sv is not None:
+        torso(t, sv, zp)
+        reference(t, sv, ref)
+        mask = sv[SV_MASK_Z : SV_MASK_Z + 3]
+
+    def set_velocity(th_a: float, th_p: float, dth_p: float, tt: float) -> float:
+        rf = np.zeros(3)
+        zz = np.zeros(3)
+        if sv is not None:
+            reference(tt, sv, rf)
+            torso(tt, sv, zz)
+        zm = mask * zz
+        e_p, de_p = rf[0] - th_p, rf[1] - dth_p
+        s_p, dv_p = de_p + g.lambda_p * e_p, rf[2] + g.lambda_p * de_p
+        return (0.5 * a[1] * dv_p + 0.5 * a[4] * dth_p - a[5] * r * th_a
+                + (0.5 * a[6] + 2.0) * th_p + 0.5 * a[7] * zm[2] + 0.5 * a[3] * zm[1]
+                + 0.5 * a[5] * zm[0] + g.k_dp * s_p) / (a[3] * r)
+
+    xt = np.array([x[0], kl * (2 * x[1] - zp[0]), x[2], kl * (2 * x[3] - zp[1])])
+    flow = rhs_task(t, xt, 0.0, (zp[0], zp[1], zp[2]), dev)  # theta_p'' does not depend on u
+    h = 1e-7
+    dth_ad = set_velocity(xt[0], xt[1], xt[3], t)
+    ddth_ad = (
+        set_velocity(xt[0] + h * flow[0], xt[1] + h * flow[1], xt[3] + h * flow[3], t + h)
+        - set_velocity(xt[0] - h * flow[0], xt[1] - h * flow[1], xt[3] - h * flow[3], t - h)
+    ) / (2 * h)
+    zm = mask * zp
+    e_a, de_a = x[4] - xt[0], dth_ad - xt[2]
+    s_a, dv_a = de_a + g.lambda_a * e_a, ddth_ad + g.lambda_a * de_a
+    u = (g.k_da * s_a + a[0] * dv_a + a[2] * xt[2] + a[3] * r * (r * xt[2] - 0.5 * zm[1])
+         - 0.5 * a[4] * r * xt[3] + a[5] * r * (r * xt[0] - 0.5 * zm[0]) - 0.5 * a[6] * r * xt[1])
+    out = np.empty(5)
+    out[:4] = rhs(t, np.asarray(x[:4], float), u, zp[0], dev)
+    out[4] = dth_ad
+    return out
+
+
+def finite_difference_jacobian(
+    f: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, scales: np.ndarray
+) -> np.ndarray:
+    """Returns the central-difference Jacobian of f at x0 with steps ``scales`` per state."""
+    n = len(x0)
+    J = np.zeros((n, n))
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = scales[i]
+        J[:, i] = (f(x0 + d) - f(x0 - d)) / (2 * scales[i])
+    return J
+
+
+def modal_table(eigenvalues: np.ndarray) -> list[dict[str, float]]:
+    """Returns one row per eigenvalue (1/s): real, imag, |lambda|, frequency [Hz], damping."""
+    rows = []
+    for lam in sorted(np.asarray(eigenvalues, complex), key=lambda v: (abs(v), v.imag)):
+        wn = abs(lam)
+        rows.append({
+            "real_per_s": float(lam.real),
+            "imag_rad_per_s": float(lam.imag),
+            "natural_frequency_rad_per_s": float(wn),
+            "frequency_hz": float(wn / (2 * math.pi)),
+            "damped_frequency_hz": float(abs(lam.imag) / (2 * math.pi)),
+            "damping_ratio": float(-lam.real / wn) if wn > 0 else 1.0,
+        })
+    return rows
+
+
+def continuous_eigenvalues(
+    params: ParamSet, controller: str = "model-based", estimates: np.ndarray | None = None
+) -> np.ndarray:
+    """Returns the eigenvalues [1/s] of A_cl (scipy.linalg.eigvals on continuous_matrix)."""
+    return scipy.linalg.eigvals(continuous_matrix(params, controller, estimates))
+
+
+def predicted_continuous_poles(params: ParamSet) -> dict[str, float]:
+    """Returns the poles [1/s] the error dynamics predict for the exact-model law.
+
+    With the model exact, the active error obeys a1 s_a' = -K_Da s_a (poles -K_Da/a1 and
+    -Lambda_a); the passive one (a2/2) s_p' = -K_Dp s_p + a4 r (theta_ad' - theta_a')
+    (poles -2 K_Dp/a2, -Lambda_p); the remaining zero dynamics is the spring-damper
+    relaxation theta_a' = -(a6/a4) theta_a + ... (pole -k_s/b_s). The loop is triangular,
+    so these are its eigenvalues.
+    """
+    a = params.device.a_vector()
+    g = params.gains
+    return {
+        "active_velocity_-K_Da/a1": -g.k_da / a[0],
+        "active_position_-Lambda_a": -g.lambda_a,
+        "passive_rate_-2K_Dp/a2": -2.0 * g.k_dp / a[1],
+        "passive_force_-Lambda_p": -g.lambda_p,
+        "zero_dynamics_-k_s/b_s": -a[5] / a[3],
+    }
+
+
+# --------------------------------------------------------------------------- sampled
 
 
 def sampled_map(
-    params: ParamSet, controller: str, rate_hz: float, estimates: np.ndarray | None = None
+    params: ParamSet,
+    controller: ControllerSpec,
+    rate_hz: float,
+    estimates: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Returns the 6x6 one-period map of the sampled closed loop at ``rate_hz``."""
+    """Returns the one-period map of the sampled closed loop at ``rate_hz``.
+
+    Shape (6, 6) for the paper's controllers, (6 + extra, 6 + extra) for a controller
+    whose state has entries beyond the paper kernel's (e.g. the force integral).
+    """
     dt = 1.0 / rate_hz
-    ctrl = make_controller(controller, params, dt)
+    ctrl = build_controller(controller, params, dt)
     disc = Discretization.of(params.device, dt)
     kl = params.device.rope_stiffness_n_per_m
     if estimates is not None:
-        if ctrl.adaptive:
-            ctrl.cfg[kernel.C_ADAPTIVE] = 0.0  # freeze: use the given estimates as nominal
+        ctrl.cfg[kernel.C_ADAPTIVE] = 0.0  # freeze: use the given estimates as nominal
         ctrl.cfg[kernel.C_A : kernel.C_A + 8] = estimates
     elif ctrl.adaptive:
         ctrl.cfg[kernel.C_ADAPTIVE] = 0.0
         ctrl.cfg[kernel.C_A : kernel.C_A + 8] = ctrl.initial_estimates()
+    extra = list(range(kernel.ST_SIZE, len(ctrl.state)))
+    n = N_Z + len(extra)
     ref = np.zeros(3)
     meas = np.zeros(7)
-    J = np.zeros((N_Z, N_Z))
-    for i in range(N_Z):
-        z = np.zeros(N_Z)
+    J = np.zeros((n, n))
+    for i in range(n):
+        z = np.zeros(n)
         z[i] = 1.0
         x = z[:4].copy()
         ctrl.state[:] = 0.0
         ctrl.state[kernel.S_THAD] = z[4]
         ctrl.state[kernel.S_THAD_DOT_PREV] = z[5]
         ctrl.state[kernel.S_INIT] = 1.0
+        for j, k in enumerate(extra):
+            ctrl.state[k] = z[N_Z + j]
         meas[0], meas[1] = x[0], x[2]
         meas[2], meas[3] = kl * 2.0 * x[1], kl * 2.0 * x[3]
-        u = kernel.control_step(ctrl.cfg, ctrl.state, meas, ref, ctrl.out)
+        u = ctrl.step(meas, ref)
         lumped_step(disc.Phi, disc.Gu, disc.Gz, disc.Gs, x, u, 0.0, 0.0)
         J[:4, i] = x
         J[4, i] = ctrl.state[kernel.S_THAD]
         J[5, i] = ctrl.state[kernel.S_THAD_DOT_PREV]
+        for j, k in enumerate(extra):
+            J[N_Z + j, i] = ctrl.state[k]
     return J
 
 
-def spectral_radius(params: ParamSet, controller: str, rate_hz: float) -> float:
+def sampled_eigenvalues(params: ParamSet, controller: ControllerSpec, rate_hz: float) -> np.ndarray:
+    """Returns the eigenvalues of :func:`sampled_map` (|z| < 1: stable)."""
+    return np.linalg.eigvals(sampled_map(params, controller, rate_hz))
+
+
+def spectral_radius(params: ParamSet, controller: ControllerSpec, rate_hz: float) -> float:
     """Returns the spectral radius of the sampled closed loop (< 1: stable)."""
-    return float(np.max(np.abs(np.linalg.eigvals(sampled_map(params, controller, rate_hz)))))
+    return float(np.max(np.abs(sampled_eigenvalues(params, controller, rate_hz))))
 
 
-def is_stable(params: ParamSet, controller: str, rate_hz: float) -> bool:
+def is_stable(params: ParamSet, controller: ControllerSpec, rate_hz: float) -> bool:
     """Returns True when the sampled closed loop at ``rate_hz`` is asymptotically stable."""
     return spectral_radius(params, controller, rate_hz) < 1.0
 
 
-def minimum_stable_rate_hz(
-    params: ParamSet, controller: str = "model-based", *, rel_tol: float = 1e-3
-) -> float:
-    """Returns the lowest control rate [Hz] above which the sampled loop is stable.
+def stable_rate_bracket(
+    params: ParamSet, controller: ControllerSpec = "model-based", *, rel_tol: float = 1e-3
+) -> tuple[float, float]:
+    """Returns (unstable_hz, stable_hz): a bracket of the minimum stable rate, ratio <= 1+rel_tol.
 
     Bisection in log(rate) between RATE_SEARCH_HZ, assuming one crossing (checked at both
-    ends). Returns the upper end of the final bracket (a stable rate).
+    ends); unstable_hz is 0 when the loop is stable at the lowest searched rate.
     """
     lo, hi = RATE_SEARCH_HZ
     if not is_stable(params, controller, hi):
-        raise ValueError(f"the sampled loop is unstable even at {hi:g} Hz for these gains")
+        raise ScenarioError(
+            f"the sampled loop is unstable even at {hi:g} Hz for these gains; "
+            "no control rate in the searched range stabilises it"
+        )
     if is_stable(params, controller, lo):
-        return lo
+        return 0.0, lo
     while hi / lo > 1.0 + rel_tol:
         mid = math.sqrt(lo * hi)
         if is_stable(params, controller, mid):
+            hi = mid
+        else:
+            lo = mid
+    return lo, hi
+
+
+def minimum_stable_rate_hz(
+    params: ParamSet, controller: ControllerSpec = "model-based", *, rel_tol: float = 1e-3
+) -> float:
+    """Returns the lowest control rate [Hz] above which the sampled loop is stable.
+
+    The upper end of :func:`stable_rate_bracket` (a stable rate).
+    """
+    return stable_rate_bracket(params, controller, rel_tol=rel_tol)[1]
+
+
+def rate_for_radius(
+    params: ParamSet, controller: ControllerSpec, radius: float, *, rel_tol: float = 1e-3
+) -> float:
+    """Returns the lowest rate [Hz] (within rel_tol) whose spectral radius is <= ``radius``.
+
+    Searches upward from the minimum stable rate; assumes the radius falls with the rate
+    there (true for the gain sets of this project).
+    """
+    lo = minimum_stable_rate_hz(params, controller)
+    hi = lo
+    while spectral_radius(params, controller, hi) > radius:
+        hi *= 2.0
+        if hi > RATE_SEARCH_HZ[1]:
+            raise ScenarioError(f"no rate up to {RATE_SEARCH_HZ[1]:g} Hz reaches radius {radius}")
+    while hi / lo > 1.0 + rel_tol:
+        mid = math.sqrt(lo * hi)
+        if spectral_radius(params, controller, mid) <= radius:
             hi = mid
         else:
             lo = mid
@@ -117,3 +376,10 @@ def default_control_rate_hz(params: ParamSet, controller: str = "model-based") -
         fmin = max(minimum_stable_rate_hz(params, c) for c in ("model-based", "adaptive"))
         _DEFAULT_CACHE[key] = _nice_at_or_above(DEFAULT_RATE_MARGIN * fmin)
     return _DEFAULT_CACHE[key]
+
+
+def equivalent_continuous(eigenvalues_z: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Returns log(z) * rate [1/s]: the continuous poles a sampled eigenvalue stands for."""
+    z = np.asarray(eigenvalues_z, complex)
+    with np.errstate(divide="ignore"):
+        return np.log(z) * rate_hz

@@ -1,0 +1,375 @@
+"""Returns the stability report of `bws stability`: markdown, JSON and PNG plots.
+
+Sections: continuous eigenvalues (with an independent finite-difference check), the
+sampled loop at the control rate, the minimum stable rate (bisection, cross-checked by
+simulation just above and just below it), Lyapunov functions along simulated runs of
+both controllers, and optionally the shipped gain sets and the adaptive-safety study.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from analysis import lyapunov
+from bws_mj import stability as st
+from bws_mj.loop import simulate
+from bws_mj.params import ParamSet
+from bws_mj.results import prepare_out_dir, write_json
+from bws_mj.scenarios import Scenario
+
+#: Rates of the simulation cross-check, relative to the bracket of the minimum rate.
+CHECK_ABOVE, CHECK_BELOW = 1.05, 0.95
+CHECK_DURATION_S = 0.2
+#: A cross-check run "settles" when |s_p| at its end is below this fraction of its peak
+#: (the fast modes that decide stability have decayed; the slow -Lambda modes need not).
+SETTLED_SP_FRACTION = 1e-3
+LYAPUNOV_AFTER_S = 0.05
+
+
+def continuous_section(params: ParamSet, controller: str) -> dict[str, Any]:
+    """Returns the continuous eigenvalues, modal table and the independent check."""
+    ctl = controller if controller in ("model-based", "adaptive") else "model-based"
+    A = st.continuous_matrix(params, ctl)
+    ev = st.continuous_eigenvalues(params, ctl)
+    a_ctrl = st._controller_a(params, ctl, None)
+    scales = np.array([1e-3, 1e-6, 1e-3, 1e-6, 1e-3])
+    J = st.finite_difference_jacobian(
+        lambda x: st.closed_loop_rhs(0.0, x, params, estimates=a_ctrl), np.zeros(5), scales
+    )
+    ev_fd = np.linalg.eigvals(J)
+    a_sorted, b_sorted = np.sort_complex(ev), np.sort_complex(ev_fd)
+    rel = float(np.max(np.abs(a_sorted - b_sorted) / np.maximum(np.abs(a_sorted), 1e-12)))
+    return {
+        "controller_analysed": ctl,
+        "note": ("force-integral: continuous analysis of its model-based core (Lambda_i = 0)"
+                 if ctl != controller else ""),
+        "labels": list(st.CONTINUOUS_LABELS),
+        "matrix": A.tolist(),
+        "eigenvalues_per_s": [[float(v.real), float(v.imag)] for v in a_sorted],
+        "modes": st.modal_table(ev),
+        "predicted_poles_exact_model": st.predicted_continuous_poles(params),
+        "finite_difference_eigenvalues_per_s": [[float(v.real), float(v.imag)] for v in b_sorted],
+        "max_relative_difference": rel,
+    }
+
+
+def sampled_section(params: ParamSet, controller: st.ControllerSpec, rate_hz: float) -> dict[str, Any]:
+    """Returns the sampled eigenvalues at ``rate_hz``, their continuous equivalents, radius."""
+    ev = st.sampled_eigenvalues(params, controller, rate_hz)
+    rho = float(np.max(np.abs(ev)))
+    eq = st.equivalent_continuous(ev, rate_hz)
+    return {
+        "control_rate_hz": rate_hz,
+        "spectral_radius": rho,
+        "stable": rho < 1.0,
+        "eigenvalues_z": [[float(z.real), float(z.imag), float(abs(z))] for z in ev],
+        "equivalent_continuous_per_s": [[float(v.real), float(v.imag)] for v in eq],
+        "margin_0p98_all_eigenvalues": rho <= 0.98,
+        "lambda_needed_for_0p98_per_s": -math.log(0.98) * rate_hz,
+    }
+
+
+def minimum_rate_section(
+    params: ParamSet, controller: st.ControllerSpec, *, check: bool = True,
+    run: Callable[..., Any] | None = None,
+) -> dict[str, Any]:
+    """Returns the bracket of the minimum stable rate and the simulation cross-check.
+
+    Full compensation, constant 300 N, CHECK_DURATION_S at CHECK_ABOVE x the stable end and
+    CHECK_BELOW x the unstable end: the first must stay bounded with |s_p| at the end below
+    SETTLED_SP_FRACTION of its peak, the second must diverge (metrics["stable"] False).
+    """
+    lo, hi = st.stable_rate_bracket(params, controller)
+    out: dict[str, Any] = {
+        "unstable_hz": lo, "stable_hz": hi, "minimum_stable_rate_hz": hi,
+        "radius_at_unstable": st.spectral_radius(params, controller, lo) if lo > 0 else None,
+        "radius_at_stable": st.spectral_radius(params, controller, hi),
+    }
+    if check and lo > 0:
+        runner = run or (lambda p, sc, c, rate: simulate(p, sc, c, control_rate_hz=rate,
+                                                         log_rate_hz=1000.0, progress=False))
+        sc = Scenario("constant", "full", CHECK_DURATION_S)
+        above = runner(params, sc, controller, CHECK_ABOVE * hi)
+        below = runner(params, sc, controller, CHECK_BELOW * lo)
+        sp = np.abs(above["s_p_N_per_s"])
+        decay = float(sp[-1] / max(sp.max(), 1e-300))
+        settled = bool(above.metrics["stable"] and decay <= SETTLED_SP_FRACTION)
+        out["check"] = {
+            "duration_s": CHECK_DURATION_S,
+            "above_rate_hz": CHECK_ABOVE * hi,
+            "above_stable": bool(above.metrics["stable"]),
+            "above_final_force_error_N": float(abs(above["force_error_N"][-1])),
+            "above_final_over_peak_s_p": decay,
+            "above_settled": settled,
+            "below_rate_hz": CHECK_BELOW * lo,
+            "below_stable": bool(below.metrics["stable"]),
+            "below_diverged_at_s": below.metrics["simulated_s"],
+            "agrees": bool(settled and not below.metrics["stable"]),
+        }
+    return out
+
+
+def lyapunov_section(
+    params: ParamSet, rate_hz: float, *, duration_s: float = 1.0,
+    compensations: tuple[str, ...] = ("full", "partial"),
+) -> tuple[dict[str, Any], dict[str, dict[str, np.ndarray]]]:
+    """Returns the L / L' summaries of both paper controllers and the series (for plots)."""
+    summaries: dict[str, Any] = {}
+    series: dict[str, dict[str, np.ndarray]] = {}
+    log_rate = min(rate_hz, 50e3)
+    for ctl in ("model-based", "adaptive"):
+        for comp in compensations:
+            r = simulate(params, Scenario("constant", comp, duration_s), ctl,
+                         control_rate_hz=rate_hz, log_rate_hz=log_rate, progress=False)
+            key = f"{ctl}/{comp}"
+            s = lyapunov.lyapunov_series(r)
+            series[key] = s
+            summaries[key] = {
+                "ended": r.metrics["ended"],
+                "log_rate_hz": log_rate,
+                "whole_run": lyapunov.summarize(s, after_s=0.0),
+                f"after_{LYAPUNOV_AFTER_S:g}s": lyapunov.summarize(s, after_s=LYAPUNOV_AFTER_S),
+            }
+    return summaries, series
+
+
+def _plot_all(out: Path, rep: dict[str, Any], params: ParamSet, controller: st.ControllerSpec,
+              series: dict[str, dict[str, np.ndarray]]) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    # z-plane at the control rate.
+    fig, ax = plt.subplots(figsize=(5, 5))
+    th = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8, label="|z| = 1")
+    ax.plot(0.98 * np.cos(th), 0.98 * np.sin(th), "k--", lw=0.8, label="|z| = 0.98")
+    z = np.array([complex(a, b) for a, b, _ in rep["sampled"]["eigenvalues_z"]])
+    ax.plot(z.real, z.imag, "rx", ms=8, label="closed-loop eigenvalues")
+    ax.set_aspect("equal")
+    ax.set_title(f"sampled loop at {rep['control_rate_hz']:g} Hz (radius {rep['sampled']['spectral_radius']:.4f})")
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    fig.savefig(out / "eigenvalues_z.png", dpi=110)
+    plt.close(fig)
+    files.append("eigenvalues_z.png")
+    # Radius against rate.
+    fmin = rep["minimum_rate"]["stable_hz"]
+    rates = np.geomspace(0.5 * fmin, 50 * fmin, 80)
+    rho = [st.spectral_radius(params, controller, f) for f in rates]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogx(rates, rho, "b-")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.axhline(0.98, color="k", ls="--", lw=0.8)
+    ax.axvline(fmin, color="r", lw=0.8, label=f"minimum stable {fmin:.4g} Hz")
+    ax.set_ylim(min(0.9, min(rho) - 0.01), min(1.5, max(rho) + 0.05))
+    ax.set_xlabel("control rate [Hz]")
+    ax.set_ylabel("spectral radius")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "radius_vs_rate.png", dpi=110)
+    plt.close(fig)
+    files.append("radius_vs_rate.png")
+    # Lyapunov functions.
+    if series:
+        n = len(series)
+        fig, axes = plt.subplots(n, 2, figsize=(11, 2.4 * n), squeeze=False)
+        for row, (key, s) in enumerate(series.items()):
+            t = s["t_s"]
+            sel = t >= LYAPUNOV_AFTER_S
+            if not sel.any():
+                axes[row, 0].set_title(f"{key}: ended before {LYAPUNOV_AFTER_S:g} s", fontsize=9)
+                continue
+            ax = axes[row, 0]
+            ax.plot(t[sel], s["L_J"][sel] - (s["L_J"][sel].min() if "adaptive" in key else 0.0), "b-")
+            ax.set_ylabel("L [J]" + (" - min" if "adaptive" in key else ""))
+            ax.set_title(key, fontsize=9)
+            ax = axes[row, 1]
+            ax.plot(t[sel], s["L_dot_measured_W"][sel], "k-", lw=1.0, label="L' measured")
+            ax.plot(t[sel], s["claimed_W"][sel], "g--", lw=0.8, label="-s^T K_D s (proof)")
+            ax.plot(t[sel], s["cross_W"][sel], "r-", lw=0.8, label="a4 r s_p (theta_ad' - theta_a')")
+            ax.plot(t[sel], s["disturbance_W"][sel], "m:", lw=0.8, label="s^T d (hidden torso)")
+            pos = sel & (s["L_dot_measured_W"] > 0)
+            ax.fill_between(t, 0, s["L_dot_measured_W"], where=pos, color="orange", alpha=0.4, label="L' > 0")
+            ax.set_ylabel("[W]")
+            if row == 0:
+                ax.legend(fontsize=6, loc="upper right")
+        for ax in axes[-1]:
+            ax.set_xlabel("t [s]")
+        fig.tight_layout()
+        fig.savefig(out / "lyapunov.png", dpi=100)
+        plt.close(fig)
+        files.append("lyapunov.png")
+    return files
+
+
+def build(
+    params: ParamSet,
+    controller: str,
+    control_rate_hz: float | None,
+    out: Path,
+    *,
+    lyapunov_duration_s: float = 1.0,
+    gainsets: bool = False,
+    adaptive_safety: bool = False,
+    plots: bool = True,
+) -> dict[str, Any]:
+    """Returns the report dict and writes DIR/stability.md, DIR/stability.json and PNGs."""
+    out = prepare_out_dir(out)
+    spec: st.ControllerSpec = controller
+    rate = control_rate_hz or st.default_control_rate_hz(params, "model-based")
+    rep: dict[str, Any] = {
+        "controller": controller,
+        "control_rate_hz": rate,
+        "gains": params.to_dict()["gains"],
+    }
+    rep["continuous"] = continuous_section(params, controller)
+    rep["sampled"] = sampled_section(params, spec, rate)
+    runner = None
+    if controller == "force-integral":
+        from analysis.gain_design import run as gd_run
+
+        runner = lambda p, sc, c, f: gd_run(p, sc, c, f)  # noqa: E731
+    rep["minimum_rate"] = minimum_rate_section(params, spec, run=runner)
+    series: dict[str, dict[str, np.ndarray]] = {}
+    if lyapunov_duration_s > 0:
+        rep["lyapunov"], series = lyapunov_section(params, rate, duration_s=lyapunov_duration_s)
+    if gainsets:
+        from analysis.gain_design import evaluate_all, paper_structure_limit
+
+        rep["gainsets"] = evaluate_all()
+        rep["paper_structure_limit"] = [paper_structure_limit(f) for f in (1000.0, 2000.0, 5000.0)]
+    if adaptive_safety:
+        from analysis import adaptive_safety as ads
+
+        floor = ads.a4_stability_floor(params)
+        rep["adaptive_safety"] = {
+            "a4_stability_floor_ns_per_m": floor,
+            "projection_floor_1": ads.projection_study(params),
+            "projection_floor_1.25x_stability": ads.projection_study(
+                params, compensations=("none",), a4_min_ns_per_m=round(1.25 * floor, 1)),
+            "initial_estimate_sweep": ads.initial_estimate_sweep(params),
+        }
+    rep["plots"] = _plot_all(out, rep, params, spec, series) if plots else []
+    write_json(out / "stability.json", rep)
+    (out / "stability.md").write_text(to_markdown(rep), encoding="utf-8")
+    return rep
+
+
+def _c(v: list[float]) -> str:
+    re, im = v[0], v[1]
+    return f"{re:.6g}" if abs(im) < 1e-9 * max(1.0, abs(re)) else f"{re:.6g} {'+' if im >= 0 else '-'} {abs(im):.6g}j"
+
+
+def summary_lines(rep: dict[str, Any]) -> list[str]:
+    """Returns the few lines `bws stability` prints."""
+    s, m = rep["sampled"], rep["minimum_rate"]
+    lines = [
+        f"{rep['controller']}: continuous eigenvalues [1/s]: "
+        + ", ".join(_c(v) for v in rep["continuous"]["eigenvalues_per_s"]),
+        f"sampled at {s['control_rate_hz']:g} Hz: spectral radius {s['spectral_radius']:.6f} "
+        f"({'stable' if s['stable'] else 'UNSTABLE'}; margin 0.98 {'met' if s['margin_0p98_all_eigenvalues'] else 'not met'})",
+        f"minimum stable rate: {m['stable_hz']:.6g} Hz (unstable at {m['unstable_hz']:.6g} Hz)",
+    ]
+    if "check" in m:
+        c = m["check"]
+        lines.append(
+            f"simulation check: {c['above_rate_hz']:.6g} Hz {'settles' if c['above_settled'] else 'does NOT settle'}, "
+            f"{c['below_rate_hz']:.6g} Hz {'diverges' if not c['below_stable'] else 'does NOT diverge'}"
+            f" -> {'agrees' if c['agrees'] else 'DISAGREES'}"
+        )
+    for key, v in rep.get("lyapunov", {}).items():
+        a = v[f"after_{LYAPUNOV_AFTER_S:g}s"]
+        lines.append(f"L' along {key}: > 0 on {100 * a['fraction_L_dot_positive']:.1f} % of t >= "
+                     f"{LYAPUNOV_AFTER_S:g} s, max {a['max_L_dot_W']:.3g} W")
+    for g in rep.get("gainsets", []):
+        lines.append(f"gain set {g['name']}: radius {g['spectral_radius']:.4f}, max error "
+                     f"{g['max_force_error_after_5s_N']:.3f} N, |torque| {g['max_abs_torque_after_5s_Nm']:.3f} N m "
+                     f"after 5 s -> {'meets targets' if g['meets_all'] else 'does NOT meet targets'}")
+    return lines
+
+
+def to_markdown(rep: dict[str, Any]) -> str:
+    """Returns the report as markdown."""
+    c, s, m = rep["continuous"], rep["sampled"], rep["minimum_rate"]
+    L = [f"# Stability report: {rep['controller']}", ""]
+    L += ["Gains: " + ", ".join(f"{k} = {v:g}" for k, v in rep["gains"].items()), ""]
+    L += ["## Continuous time (lumped plant, Eq. (1), law (A6)-(A8))", ""]
+    if c["note"]:
+        L += [c["note"], ""]
+    L += ["| eigenvalue [1/s] | natural frequency [Hz] | damping ratio |", "|---|---|---|"]
+    for mode in c["modes"]:
+        L.append(f"| {_c([mode['real_per_s'], mode['imag_rad_per_s']])} | {mode['frequency_hz']:.5g} | {mode['damping_ratio']:.4f} |")
+    L += ["", "Poles the error dynamics predict for the exact model: "
+          + ", ".join(f"{k} = {v:.6g}" for k, v in c["predicted_poles_exact_model"].items()) + ".",
+          f"Independent check (finite-difference Jacobian of `closed_loop_rhs`): max relative "
+          f"eigenvalue difference {c['max_relative_difference']:.2e}.", ""]
+    L += [f"## Sampled loop at {s['control_rate_hz']:g} Hz", "",
+          f"Spectral radius {s['spectral_radius']:.6f}: {'stable' if s['stable'] else '**unstable**'}. "
+          f"Margin 0.98 on all eigenvalues: {'met' if s['margin_0p98_all_eigenvalues'] else 'not met'} "
+          f"(a slow pole -Lambda needs Lambda >= {s['lambda_needed_for_0p98_per_s']:.3g}/s for it).", "",
+          "| z | abs(z) | equivalent continuous [1/s] |", "|---|---|---|"]
+    for zz, eq in zip(s["eigenvalues_z"], s["equivalent_continuous_per_s"]):
+        L.append(f"| {_c(zz[:2])} | {zz[2]:.6f} | {_c(eq)} |")
+    L += ["", "## Minimum stable control rate", "",
+          f"Bisection: stable at {m['stable_hz']:.6g} Hz (radius {m['radius_at_stable']:.6f}), "
+          f"unstable at {m['unstable_hz']:.6g} Hz"
+          + (f" (radius {m['radius_at_unstable']:.6f})." if m["radius_at_unstable"] is not None else ".")]
+    if "check" in m:
+        ck = m["check"]
+        L += ["", f"Simulation ({ck['duration_s']:g} s, full compensation, 300 N): at {ck['above_rate_hz']:.6g} Hz "
+              f"stable={ck['above_stable']}, final abs(s_p)/peak {ck['above_final_over_peak_s_p']:.2e}; at "
+              f"{ck['below_rate_hz']:.6g} Hz stable={ck['below_stable']} (ended at {ck['below_diverged_at_s']:.4g} s). "
+              f"Agreement: {ck['agrees']}."]
+    if "lyapunov" in rep:
+        L += ["", "## Lyapunov functions along simulated runs", "",
+              "L = 1/2 s^T M1 s (73) with M1 = diag(a1, a2/2), plus 1/2 a~^T Gamma^-1 a~ (90) for the "
+              "adaptive law. The proofs claim L' = -s^T K_D s. The step PAPER_NOTES.md points to "
+              "((69)/(86): the actual motor velocity put into the set-velocity equation) leaves the "
+              "cross term a4 r s_p (theta_ad' - theta_a'); hidden torso terms add s^T d. Figures for "
+              f"t >= {LYAPUNOV_AFTER_S:g} s (the log cannot resolve the first poles, ~4e5/s):", "",
+              "| run | ended | L' > 0 [% of t] | max L' [W] | at t [s] | rms -s^T K_D s [W] | rms cross [W] | "
+              "max abs(cross)/abs(claimed) | rms s^T d [W] | rms residual [W] |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for key, v in rep["lyapunov"].items():
+            a = v[f"after_{LYAPUNOV_AFTER_S:g}s"]
+            L.append(f"| {key} | {v['ended']} | {100 * a['fraction_L_dot_positive']:.2f} | {a['max_L_dot_W']:.3g} | "
+                     f"{a['t_of_max_L_dot_s']:.4g} | {a['rms_claimed_W']:.3g} | {a['rms_cross_W']:.3g} | "
+                     f"{a['max_cross_over_claimed']:.3g} | {a['rms_disturbance_W']:.3g} | {a['rms_residual_W']:.3g} |")
+    if "gainsets" in rep:
+        L += ["", "## Gain sets for practical rates (lumped, partial compensation, 300 N, torso (101))", "",
+              "| set | controller | rate [Hz] | radius | min rate [Hz] | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | "
+              "abs(torque) <= 5 from [s] | whole-run max abs(torque) [N m] | sigmoid (102) whole-run [N m] | targets |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for g in rep["gainsets"]:
+            L.append(f"| {g['name']} | {g['controller']} | {g['control_rate_hz']:g} | {g['spectral_radius']:.4f} | "
+                     f"{g['minimum_stable_rate_hz']:.4g} | {g['max_force_error_after_5s_N']:.3f} | "
+                     f"{g['max_abs_torque_after_5s_Nm']:.3f} | {g['torque_within_target_from_s']:.4g} | "
+                     f"{g['max_abs_torque_whole_run_Nm']:.4g} | {g.get('sigmoid_max_abs_torque_whole_run_Nm', float('nan')):.4g} | "
+                     f"{'met' if g['meets_all'] else 'NOT met'} |")
+        for lim in rep.get("paper_structure_limit", []):
+            if lim.get("candidates"):
+                L.append(f"\nPaper structure at {lim['rate_hz']:g} Hz: largest K_Dp Lambda_p with radius <= 0.98 "
+                         f"{lim['max_kdp_lambda_p']:.3g} (about {lim['needed_kdp_lambda_p_approx']:.3g} needed); best "
+                         f"predicted error {lim['best_predicted_error_N']:.3g} N.")
+    if "adaptive_safety" in rep:
+        a = rep["adaptive_safety"]
+        L += ["", "## Adaptive law: projection of a_hat_4 and initial estimates", "",
+              f"Sampled-stability floor of a_hat_4 at the Table 1 rate: {a['a4_stability_floor_ns_per_m']:.4g} N s/m.", "",
+              "| compensation | projection | floor [N s/m] | ended | simulated [s] | a_hat_4 drift [(N s/m)/s] | min a_hat_4 | max error [N] |",
+              "|---|---|---|---|---|---|---|---|"]
+        for r in a["projection_floor_1"] + a["projection_floor_1.25x_stability"]:
+            L.append(f"| {r['compensation']} | {r['projection']} | {r['a4_min_ns_per_m']:g} | {r['ended']} | "
+                     f"{r['simulated_s']:.4g} | {r['drift_rate_per_s']:.3g} | {r['a_hat_4_min']:.4g} | "
+                     f"{r['max_force_error_N'] if r['max_force_error_N'] is None else round(r['max_force_error_N'], 3)} |")
+        L += ["", "| a_hat(0)/a | ended | max error [N] | rms error [N] | a_hat_4 drift [(N s/m)/s] |", "|---|---|---|---|---|"]
+        for r in a["initial_estimate_sweep"]:
+            L.append(f"| {r['initial_estimate_ratio']:g} | {r['ended']} | {r['max_force_error_N']:.3f} | "
+                     f"{r['rms_force_error_N']:.3f} | {r['drift_rate_per_s']:.3g} |")
+    L += ["", "Plots: " + ", ".join(rep.get("plots", [])), ""]
+    return "\n".join(L)

@@ -1,0 +1,54 @@
+"""Returns the force-integral controller: the model-based law plus one force-error integral.
+
+Beyond the paper (issue 7): it exists because at 1 kHz no gains of the paper's structure
+keep the force error <= 15 N with partial compensation and a spectral-radius margin of
+0.98 (see ``analysis.gain_design``). The paper's controllers stay as published.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bws_mj.errors import ParameterError
+from bws_mj.params import ParamSet
+from controllers import kernel, kernel_force_integral
+from controllers.base import Controller
+
+
+class ForceIntegralController(Controller):
+    """Returns u of (A6)-(A8) with s_p = e_p' + Lambda_p e_p + Lambda_i int(e_p) dt.
+
+    ``lambda_i_per_s2`` [1/s^2] is the integral gain (0 gives the model-based law exactly);
+    None reads ``params.gains.lambda_i_per_s2`` if that field exists, else 0.
+    """
+
+    name = "force-integral"
+    adaptive = False
+    #: step() is not the paper kernel: compiled loops must call step() (see loop.simulate).
+    compiled = False
+
+    def __init__(self, params: ParamSet, period_s: float, lambda_i_per_s2: float | None = None):
+        if lambda_i_per_s2 is None:
+            lambda_i_per_s2 = float(getattr(params.gains, "lambda_i_per_s2", 0.0))
+        if not (np.isfinite(lambda_i_per_s2) and lambda_i_per_s2 >= 0.0):
+            raise ParameterError(
+                f"force_integral.lambda_i_per_s2 must be a finite number >= 0 [1/s^2], "
+                f"got {lambda_i_per_s2!r}"
+            )
+        self.lambda_i_per_s2 = float(lambda_i_per_s2)
+        super().__init__(params, period_s)
+        self.cfg = np.concatenate([self.cfg, [self.lambda_i_per_s2]])
+        self.state = np.zeros(kernel_force_integral.ST_SIZE)
+        self.reset()
+
+    def initial_estimates(self) -> np.ndarray:
+        """Returns the nominal a (the law is model-based)."""
+        return self.params.device.a_vector()
+
+    def step(self, meas: np.ndarray, ref: np.ndarray) -> float:
+        """Returns the motor torque [N m] for one control period and advances the state."""
+        return float(
+            kernel_force_integral.control_step_fi(
+                self.cfg, self.state, np.asarray(meas, float), np.asarray(ref, float), self.out
+            )
+        )
