@@ -214,6 +214,61 @@ class MultibodyParams:
         "physics step; 0 means one step per control period",
         NONNEGATIVE,
     )
+    screw_friction_nm: float = _f(
+        0.02,
+        "N m",
+        "assumed: drag torque of a preloaded ball screw of this size (catalogue order 0.01-0.05 N m); "
+        "Coulomb friction on the rotor, only with the friction effect",
+        NONNEGATIVE,
+    )
+    rail_friction_n: float = _f(
+        2.0,
+        "N",
+        "assumed: Coulomb friction of a linear-guide carriage (mu ~ 0.005 plus seal drag), per "
+        "trolley, only with the friction effect",
+        NONNEGATIVE,
+    )
+    rope_damping_ns_per_m: float = _f(
+        100.0,
+        "N s/m",
+        "assumed: polyester rope, about 3 % damping of the 99 Hz trolley-2 mode (4 b_l / (2 m_w w)); "
+        "acts only while the rope is taut, only with the rope-damping effect",
+        NONNEGATIVE,
+    )
+    servo_torque_limit_nm: float = _f(
+        3.8,
+        "N m",
+        "assumed: peak torque of a 400 W AC servo (1.27 N m rated, 3x peak); the paper gives none; "
+        "only with the torque-limit effect",
+    )
+    force_noise_std_n: float = _f(
+        0.5,
+        "N",
+        "assumed: load-cell noise, 0.1 % of a 500 N range; Gaussian, seeded; only with the "
+        "force-noise effect",
+        NONNEGATIVE,
+    )
+    force_quantum_n: float = _f(
+        0.12,
+        "N",
+        "assumed: one count of a 12-bit converter over 500 N; only with the force-quantization effect",
+    )
+    torso_mass_kg: float = _f(
+        75.0,
+        "kg",
+        "assumed: adult patient body mass (300 N then unloads 41 %); compliant patient only",
+    )
+    leg_stiffness_n_per_m: float = _f(
+        20000.0,
+        "N/m",
+        "assumed: vertical leg stiffness in walking, order 10-30 kN/m; compliant patient only",
+    )
+    leg_damping_ns_per_m: float = _f(
+        600.0,
+        "N s/m",
+        "assumed: about 0.25 of critical damping of torso mass on the legs; compliant patient only",
+        NONNEGATIVE,
+    )
 
     def __post_init__(self) -> None:
         _validate(self, "multibody")

@@ -1,0 +1,1 @@
+"""MJCF assets of the BWS device (bws.xml, scene.xml); see README.md here."""
