@@ -263,7 +263,8 @@ def git_commit() -> str:
         if out.returncode != 0 or not commit:
             return "unknown"
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+            # --no-optional-locks: never take .git/index.lock from under a concurrent commit
+            ["git", "--no-optional-locks", "status", "--porcelain", "--untracked-files=no"], cwd=here,
             capture_output=True, text=True, timeout=5,
         )
         if dirty.returncode == 0 and dirty.stdout.strip():
@@ -271,6 +272,11 @@ def git_commit() -> str:
         return commit
     except Exception:  # noqa: BLE001 - a missing git or repository must never fail a run
         return "unknown"
+
+
+def _now_utc() -> str:
+    """Returns the wall-clock time now, ISO 8601 UTC to the second (metadata only)."""
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 @contextmanager
@@ -566,7 +572,7 @@ class RunLogger:
             "controller": self.controller,
             "plant": self.plant,
             "columns_json": json.dumps(list(self.columns)),
-            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "created_utc": _now_utc(),
             "python": sys.version.split()[0],
             "mcap_library": _mcap_library(),
         })

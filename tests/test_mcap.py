@@ -1,0 +1,389 @@
+"""Tests of the MCAP run log: round trips, Foxglove schemas, metadata, ends of a run, errors."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+
+import numpy as np
+import pytest
+
+from bws_mj import __version__, cli
+from bws_mj import mcap_log as M
+from bws_mj.errors import McapError
+from bws_mj.loop import LOG_COLUMNS, simulate
+from bws_mj.params import ParamSet
+from bws_mj.runner import run_and_save
+from bws_mj.scenarios import Scenario
+
+PARAMS = ParamSet()
+SHORT = Scenario("sigmoid", "none", 0.6)  # 600 rows at 1 kHz, 3 batches of simulate
+
+
+def _log_run(path, controller="adaptive", scenario=SHORT, **kw):
+    with M.RunLogger(path, params=PARAMS, scenario=scenario, controller=controller, plant="lumped",
+                     argv=["bws", "simulate", "--out", "dir with space"], **kw) as logger:
+        result = simulate(PARAMS, scenario, controller, on_rows=logger.on_rows, progress=False)
+        logger.finish(result)
+    return result
+
+
+@pytest.fixture(scope="module")
+def adaptive_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
+    return path, _log_run(path, "adaptive")
+
+
+@pytest.fixture(scope="module")
+def model_based_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mcap") / "run.mcap"
+    return path, _log_run(path, "model-based")
+
+
+def _messages(path, topic, **kw):
+    return [(t, m) for tp, t, m in M.iter_messages(path, topics=[topic], **kw)]
+
+
+# -- round trips ---------------------------------------------------------------------------
+@pytest.mark.parametrize("which", ["adaptive_run", "model_based_run"])
+def test_values_read_back_equal_values_logged(which, request):
+    path, result = request.getfixturevalue(which)
+    ts = M.read_timeseries(path)
+    assert ts.columns == result.columns
+    assert ts.data.shape == result.data.shape == (600, len(result.columns))
+    np.testing.assert_array_equal(ts.data, result.data)  # exact: repr() floats in JSON
+    assert ts.metrics["ended"] == "completed"
+    assert ts.metrics["simulated_s"] == result.metrics["simulated_s"]
+    assert ts.metrics["max_abs_torque_Nm"] == result.metrics["max_abs_torque_Nm"]
+
+
+def test_estimates_channel_only_for_the_adaptive_controller(adaptive_run, model_based_run):
+    a = M.read_info(adaptive_run[0])
+    m = M.read_info(model_based_run[0])
+    assert a.channel(M.TOPIC_ESTIMATES).message_count == 600
+    assert m.channel(M.TOPIC_ESTIMATES) is None
+    est = [msg for _, msg in _messages(adaptive_run[0], M.TOPIC_ESTIMATES)]
+    final = [est[-1][f"a_hat_{i}"] for i in range(1, 9)]
+    assert final == adaptive_run[1].data[-1, -8:].tolist()
+
+
+def test_log_time_is_sim_time_and_every_message_has_its_timestamp(adaptive_run):
+    path, result = adaptive_run
+    t_s = result.column("t_s")
+    for topic in M.SERIES_TOPICS:
+        msgs = _messages(path, topic)
+        assert len(msgs) == len(t_s)
+        for (log_ns, msg), t in zip(msgs, t_s):
+            assert log_ns == round(t * 1e9)
+            assert msg["timestamp"] == {"sec": log_ns // 10**9, "nsec": log_ns % 10**9}
+    (log_ns, metrics), = _messages(path, M.TOPIC_METRICS)
+    assert log_ns == round(result.metrics["simulated_s"] * 1e9)
+
+
+def test_export_writes_the_logged_columns(adaptive_run, tmp_path, capsys):
+    path, result = adaptive_run
+    assert cli.main(["export", str(path), "--csv", str(tmp_path / "csv")]) == 0
+    csv = tmp_path / "csv" / "timeseries.csv"
+    header = csv.read_text().splitlines()[0].split(",")
+    assert tuple(header) == result.columns
+    np.testing.assert_array_equal(np.loadtxt(csv, delimiter=",", skiprows=1), result.data)
+    metrics = json.loads((tmp_path / "csv" / "metrics.json").read_text())
+    assert metrics["ended"] == "completed" and metrics["control_steps"] == result.metrics["control_steps"]
+    assert "600 rows x 26 columns" in capsys.readouterr().out
+
+
+def test_run_and_save_mcap_matches_timeseries_csv(tmp_path):
+    from bws_mj.results import read_timeseries
+
+    result = run_and_save(PARAMS, SHORT, "model-based", out=tmp_path, argv=["bws", "test"], progress=False)
+    ts = M.read_timeseries(tmp_path / "run.mcap")
+    csv = read_timeseries(tmp_path / "timeseries.csv")
+    assert tuple(csv) == ts.columns == result.columns
+    for j, c in enumerate(ts.columns):
+        np.testing.assert_allclose(ts.data[:, j], csv[c], rtol=1e-9, atol=1e-300)  # csv: %.10g
+
+
+def test_non_finite_values_are_null_in_json_and_nan_back(tmp_path):
+    path = tmp_path / "nan.mcap"
+    rows = np.zeros((3, len(LOG_COLUMNS)))
+    rows[:, 0] = [0.0, 0.001, 0.002]
+    rows[1, LOG_COLUMNS.index("force_N")] = np.nan
+    rows[2, LOG_COLUMNS.index("torque_Nm")] = np.inf
+    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
+                     argv=[]) as logger:
+        logger.on_rows(rows)
+    raw = [m for _, m in _messages(path, M.TOPIC_STATE)]
+    assert raw[1]["force_N"] is None
+    ts = M.read_timeseries(path)
+    assert math.isnan(ts.column("force_N")[1]) and math.isnan(ts.column("torque_Nm")[2])
+    finite = np.isfinite(rows[:, : len(ts.columns)])
+    np.testing.assert_array_equal(ts.data[finite], rows[:, : len(ts.columns)][finite])
+
+
+# -- what Foxglove reads -----------------------------------------------------------------
+def _schemas(path):
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return {ch.topic: (summary.schemas[ch.schema_id], ch) for ch in summary.channels.values()}
+
+
+def test_channels_have_json_schemas_foxglove_reads(adaptive_run):
+    path, _ = adaptive_run
+    schemas = _schemas(path)
+    expected = {c.topic: c.schema_name for c in M.SERIES_CHANNELS} | {M.TOPIC_METRICS: "bws.Metrics"}
+    assert {t: s.name for t, (s, _) in schemas.items()} == expected
+    for topic, (schema, channel) in schemas.items():
+        assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+        doc = json.loads(schema.data)
+        assert doc["title"] == schema.name and doc["type"] == "object"
+        ts = doc["properties"]["timestamp"]
+        assert ts["type"] == "object"
+        assert {k: v["type"] for k, v in ts["properties"].items()} == {"sec": "integer", "nsec": "integer"}
+        if topic == M.TOPIC_METRICS:
+            continue
+        (_, msg), = _messages(path, topic)[:1]
+        assert set(msg) == set(doc["properties"])  # every field declared, every declared field sent
+        assert all(doc["properties"][k]["type"] == "number" for k in msg if k != "timestamp")
+
+
+#: Field names of the official foxglove schemas (foxglove-sdk schemas/jsonschema).
+FOXGLOVE_FIELDS = {
+    "foxglove.CompressedVideo": {"timestamp", "frame_id", "data", "format"},
+    "foxglove.FrameTransforms": {"transforms"},
+    "foxglove.FrameTransform": {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"},
+}
+
+
+def test_video_frames_and_transforms_use_the_foxglove_schemas(tmp_path):
+    path = tmp_path / "render.mcap"
+    frame = bytes(range(256)) * 3
+    tf = {"parent_frame_id": "world", "child_frame_id": "trolley2",
+          "translation": {"x": 0.5, "y": 0.0, "z": 1.2}, "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="model-based", plant="mujoco",
+                     argv=[]) as logger:
+        logger.log_video_frame(0.04, frame)
+        logger.log_frame_transforms(0.04, [tf])
+        with pytest.raises(ValueError, match="rotation"):
+            logger.log_frame_transforms(0.05, [{"parent_frame_id": "a", "child_frame_id": "b"}])
+    schemas = _schemas(path)
+    video_schema, video_ch = schemas[M.TOPIC_VIDEO]
+    tf_schema, _ = schemas[M.TOPIC_TRANSFORMS]
+    assert video_schema.name == "foxglove.CompressedVideo" and video_schema.encoding == "jsonschema"
+    assert video_ch.message_encoding == "json"
+    vdoc = json.loads(video_schema.data)
+    assert set(vdoc["properties"]) == FOXGLOVE_FIELDS["foxglove.CompressedVideo"]
+    assert vdoc["properties"]["data"] == {**vdoc["properties"]["data"], "type": "string", "contentEncoding": "base64"}
+    tdoc = json.loads(tf_schema.data)
+    assert tf_schema.name == "foxglove.FrameTransforms"
+    assert set(tdoc["properties"]) == FOXGLOVE_FIELDS["foxglove.FrameTransforms"]
+    item = tdoc["properties"]["transforms"]["items"]
+    assert item["title"] == "foxglove.FrameTransform"
+    assert set(item["properties"]) == FOXGLOVE_FIELDS["foxglove.FrameTransform"]
+    assert set(item["properties"]["rotation"]["properties"]) == {"x", "y", "z", "w"}
+    ((t_ns, video),) = _messages(path, M.TOPIC_VIDEO)
+    assert t_ns == 40_000_000 and video["timestamp"] == {"sec": 0, "nsec": 40_000_000}
+    assert base64.b64decode(video["data"]) == frame and video["format"] == "h264"
+    assert video["frame_id"] == "camera"
+    ((_, tfs),) = _messages(path, M.TOPIC_TRANSFORMS)
+    assert tfs["transforms"] == [{**tf, "timestamp": {"sec": 0, "nsec": 40_000_000}}]
+
+
+def test_file_is_chunked_compressed_and_indexed(adaptive_run):
+    from mcap.reader import make_reader
+
+    path, _ = adaptive_run
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.chunk_indexes) >= 3  # at least one chunk per batch of simulate
+    assert {ci.compression for ci in summary.chunk_indexes} == {"zstd"}
+    for ci in summary.chunk_indexes:
+        assert ci.message_index_offsets  # Foxglove seeks through these
+        assert ci.uncompressed_size <= M.CHUNK_SIZE_BYTES + 4096
+    # Seeking by time reads only matching chunks and gives their messages.
+    with open(path, "rb") as f:
+        got = [m.log_time for _, _, m in make_reader(f).iter_messages(
+            topics=[M.TOPIC_STATE], starting_at=300_000_000, ending_at=300_000_000)]
+    assert got == [300_000_000]
+
+
+# -- metadata ------------------------------------------------------------------------------
+def test_metadata_records_parameters_scenario_version_commit_and_command_line(adaptive_run):
+    path, _ = adaptive_run
+    md = M.read_info(path).metadata
+    assert set(md) == {"bws.run", "bws.parameters", "bws.scenario", "bws.plant_options", "bws.end"}
+    run = md["bws.run"]
+    assert run["bws_mj_version"] == __version__
+    assert run["git_commit"]  # a hash (maybe -dirty) or "unknown"
+    assert run["command_line"] == "bws simulate --out 'dir with space'"
+    assert json.loads(run["argv_json"]) == ["bws", "simulate", "--out", "dir with space"]
+    assert run["controller"] == "adaptive" and run["plant"] == "lumped"
+    params = {}
+    for key, value in md["bws.parameters"].items():
+        section, name = key.split(".")
+        params.setdefault(section, {})[name] = json.loads(value)
+    assert params == PARAMS.to_dict()
+    scen = {k: json.loads(v) for k, v in md["bws.scenario"].items()}
+    assert (scen["reference"], scen["compensation"], scen["duration_s"]) == ("sigmoid", "none", 0.6)
+    assert md["bws.end"]["ended"] == "completed"
+
+
+def test_plant_options_are_recorded(tmp_path):
+    path = tmp_path / "opts.mcap"
+    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="model-based", plant="mujoco",
+                     plant_options={"seed": 3, "noise": True, "backlash_rad": 0.01}, argv=[]):
+        pass
+    md = M.read_info(path).metadata
+    assert {k: json.loads(v) for k, v in md["bws.plant_options"].items()} == {
+        "seed": 3, "noise": True, "backlash_rad": 0.01}
+
+
+def test_git_commit_is_unknown_without_git(monkeypatch):
+    def no_git(*a, **k):
+        raise FileNotFoundError("git")
+
+    monkeypatch.setattr(M.subprocess, "run", no_git)
+    assert M.git_commit() == "unknown"
+
+
+# -- the fast path writes what Writer.add_message writes --------------------------------------
+@pytest.mark.parametrize("chunk_size_bytes", [M.CHUNK_SIZE_BYTES, 3000])
+def test_bulk_path_is_byte_identical_to_add_message(tmp_path, monkeypatch, chunk_size_bytes):
+    if not M._BULK_AVAILABLE:
+        pytest.skip("this mcap version lacks the internals of the fast path")
+    monkeypatch.setattr(M, "git_commit", lambda: "abc")
+    monkeypatch.setattr(M, "_now_utc", lambda: "2026-01-01T00:00:00+00:00")
+    batches = []
+    result = simulate(PARAMS, SHORT, "adaptive", on_rows=lambda r: batches.append(r.copy()), progress=False)
+    paths = []
+    for bulk in (True, False):  # the same rows and metrics through either path
+        paths.append(tmp_path / f"bulk_{bulk}.mcap")
+        with M.RunLogger(paths[-1], params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
+                         argv=["bws"], bulk=bulk, chunk_size_bytes=chunk_size_bytes) as logger:
+            assert logger.bulk is bulk
+            for rows in batches:
+                logger.on_rows(rows)
+            logger.log_video_frame(0.1, b"frame")  # Writer.add_message into the same chunk
+            later = batches[0][:3].copy()
+            later[:, 0] += 1.0
+            logger.on_rows(later)
+            logger.finish(result)
+    a, b = (p.read_bytes() for p in paths)
+    assert len(a) > 10_000 and a == b
+
+
+# -- how a run ends ------------------------------------------------------------------------
+def test_exception_in_the_run_still_closes_a_readable_file(tmp_path):
+    path = tmp_path / "err.mcap"
+    rows = np.zeros((5, len(LOG_COLUMNS)))
+    rows[:, 0] = np.arange(5) * 1e-3
+    with pytest.raises(RuntimeError, match="boom"):
+        with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
+                         argv=[]) as logger:
+            logger.on_rows(rows)
+            raise RuntimeError("boom")
+    info = M.read_info(path)
+    assert info.complete and info.ended == "error" and "boom" in info.metadata["bws.end"]["message"]
+    assert info.channel(M.TOPIC_STATE).message_count == 5
+    ((_, metrics),) = _messages(path, M.TOPIC_METRICS)
+    assert metrics["ended"] == "error" and metrics["simulated_s"] == 0.004
+
+
+def test_keyboard_interrupt_is_recorded_as_interrupted(tmp_path):
+    path = tmp_path / "int.mcap"
+    with pytest.raises(KeyboardInterrupt):
+        with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped", argv=[]):
+            raise KeyboardInterrupt
+    assert M.read_info(path).ended == "interrupted"
+
+
+def test_diverged_run_is_readable_and_says_so(tmp_path):
+    path = tmp_path / "div.mcap"
+    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="model-based", plant="lumped",
+                     argv=[]) as logger:
+        result = simulate(PARAMS, SHORT, "model-based", control_rate_hz=150_000.0,
+                          on_rows=logger.on_rows, progress=False)
+        logger.finish(result)
+    assert result.metrics["ended"] == "diverged"
+    ts = M.read_timeseries(path)
+    assert ts.info.ended == "diverged" and ts.metrics["ended"] == "diverged"
+    assert "diverged" in ts.metrics["message"]
+    np.testing.assert_array_equal(ts.data, result.data)
+
+
+# -- bad files -----------------------------------------------------------------------------
+@pytest.mark.parametrize("content", [b"", b"hello world, not mcap", b"\x89PNG\r\n\x1a\n" + bytes(100)])
+@pytest.mark.parametrize("command", ["inspect", "export"])
+def test_not_mcap_gives_a_clear_error_and_exit_2(tmp_path, capsys, content, command):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(content)
+    extra = ["--csv", str(tmp_path / "out")] if command == "export" else []
+    assert cli.main([command, str(bad), *extra]) == 2
+    err = capsys.readouterr().err
+    assert "is not an MCAP file" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_file_and_directory_give_exit_2(tmp_path, capsys):
+    assert cli.main(["inspect", str(tmp_path / "nope.mcap")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert cli.main(["inspect", str(tmp_path)]) == 2
+    assert "is not a file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.7, 0.999])
+def test_truncated_file_gives_exit_2_and_recovers_a_prefix(adaptive_run, tmp_path, capsys, keep):
+    path, result = adaptive_run
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * keep)])
+    for command in (["inspect", str(cut)], ["export", str(cut), "--csv", str(tmp_path / "x")]):
+        assert cli.main(command) == 2
+        err = capsys.readouterr().err
+        assert "is truncated" in err and "--recover" in err
+    with pytest.raises(McapError, match="truncated"):
+        M.read_timeseries(cut)
+    ts = M.read_timeseries(cut, recover=True)
+    assert not ts.info.complete
+    n = len(ts.data)
+    np.testing.assert_array_equal(ts.data, result.data[:n])  # every row up to the cut
+    if keep < 0.9:  # the cut went through the rows
+        assert 0 < n < len(result.data) and ts.metrics is None and ts.info.ended == "unknown"
+    else:  # only the summary and index are lost
+        assert n == len(result.data) and ts.metrics["ended"] == ts.info.ended == "completed"
+    assert cli.main(["inspect", str(cut), "--recover"]) == 0
+    out = capsys.readouterr().out
+    assert "TRUNCATED" in out and "/bws/state" in out
+
+
+def test_inspect_prints_channels_counts_time_range_and_metadata(adaptive_run, capsys):
+    path, _ = adaptive_run
+    assert cli.main(["inspect", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "state: complete" in out and "zstd" in out
+    assert "time range: 0.000000 s to 0.600000 s" in out
+    assert "ended: completed" in out
+    for ch in M.SERIES_CHANNELS:
+        assert f"{ch.topic}" in out and ch.schema_name in out
+    assert "jsonschema/json" in out
+    lines = {ln.split()[0]: ln.split() for ln in out.splitlines() if ln.startswith("  /bws/")}
+    assert lines["/bws/state"][-1] == "600" and lines["/bws/metrics"][-1] == "1"
+    assert f"bws_mj_version = {__version__}" in out
+    assert "device.rope_stiffness_n_per_m = 1000000.0" in out
+    assert "command_line = bws simulate --out 'dir with space'" in out
+
+
+# -- bws simulate ----------------------------------------------------------------------------
+def test_simulate_writes_run_mcap_unless_no_mcap(tmp_path, capsys, monkeypatch):
+    a, b = tmp_path / "a", tmp_path / "b"
+    # bws simulate records sys.argv (the process's command line), as the console script sets it.
+    monkeypatch.setattr("sys.argv", ["bws", "simulate", "--duration", "0.3", "--out", str(a)])
+    assert cli.main(["simulate", "--duration", "0.3", "--out", str(a)]) == 0
+    assert cli.main(["simulate", "--duration", "0.3", "--out", str(b), "--no-mcap"]) == 0
+    capsys.readouterr()
+    assert (a / "run.mcap").is_file() and not (b / "run.mcap").exists()
+    info = M.read_info(a / "run.mcap")
+    assert info.ended == "completed" and info.channel(M.TOPIC_STATE).message_count == 300
+    assert "simulate --duration 0.3" in info.metadata["bws.run"]["command_line"]
