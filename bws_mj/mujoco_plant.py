@@ -380,8 +380,8 @@ def substeps_for(params: ParamSet, period_s: float, substeps: int | None = None)
             raise ScenarioError(f"substeps must be a whole number >= 1, got {substeps!r}")
         return int(substeps)
     h = params.multibody.timestep_s
-    if h == 0.0:
-        return 1
+    if h == 0.0:  # automatic: the fewest substeps with a step <= max_timestep_s
+        return max(1, math.ceil(period_s / params.multibody.max_timestep_s * (1.0 - 1e-12)))
     n = period_s / h
     if n < 0.999999 or abs(n - round(n)) > 1e-6 * max(1.0, n):
         raise ScenarioError(
@@ -396,7 +396,8 @@ class MujocoPlant:
     """Returns the MuJoCo plant: the device of mjcf/bws.xml patched from ``params``.
 
     ``period_s`` is the control period [s]; the physics step is period_s / substeps
-    (``multibody.timestep_s`` or ``substeps``; default one step per period). ``seed``
+    (``substeps``, else ``multibody.timestep_s``, else the fewest substeps with a step <=
+    ``multibody.max_timestep_s``: one step per period at 500 kHz, 10 at 2 kHz). ``seed``
     fixes the sensor noise. Effect keywords: see :data:`EFFECTS`.
     Attributes: ``model`` (MjModel), ``data`` (MjData), ``options`` (the effects used).
     """
@@ -652,7 +653,8 @@ def add_effect_args(parser: argparse.ArgumentParser) -> None:
         else:
             g.add_argument(flag, dest=f"mj_{name}", action="store_true", help=help_text)
     g.add_argument("--substeps", dest="mj_substeps", type=int, default=None, metavar="N",
-                   help="physics steps per control period (default: multibody.timestep_s, or 1)")
+                   help="physics steps per control period (default: from multibody.timestep_s, else the "
+                        "fewest with a step <= multibody.max_timestep_s)")
 
 
 def effect_options(args: argparse.Namespace) -> dict[str, Any]:

@@ -211,8 +211,17 @@ class MultibodyParams:
     timestep_s: float = _f(
         0.0,
         "s",
-        "physics step; 0 means one step per control period",
+        "physics step of the MuJoCo plant, a whole fraction of the control period; 0 means "
+        "automatic: the fewest whole substeps per period with a step <= max_timestep_s "
+        "(one step per period at the Table 1 rate of 500 kHz)",
         NONNEGATIVE,
+    )
+    max_timestep_s: float = _f(
+        5.0e-5,
+        "s",
+        "numerical choice (issue 3): MuJoCo's semi-implicit Euler matches the exact lumped ZOH "
+        "within 0.12 N RMS of rope force for the 1, 2 and 5 kHz gain sets at h <= 50 us; at "
+        "h = 100 us the 1 kHz set diverges from it (rope goes slack), at 250-500 us the 2 kHz set",
     )
     screw_friction_nm: float = _f(
         0.02,

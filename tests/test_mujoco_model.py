@@ -180,7 +180,7 @@ def test_slack_rope_carries_no_force_and_no_damping():
 @pytest.mark.parametrize("screw", ["equality", "gear"])
 def test_static_rope_force_matches_lumped(screw):
     torque = 0.3
-    pl = MujocoPlant(P, 1e-3, screw=screw)
+    pl = MujocoPlant(P, 1e-3, screw=screw, substeps=1)  # statics: no need to resolve the mode
     pl.reset(np.zeros(3))
     z = np.zeros(3)
     for _ in range(15000):  # 15 s: the 2.9 Hz motor mode (zeta ~ 0.08) has settled

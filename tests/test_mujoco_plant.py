@@ -135,6 +135,11 @@ def test_substeps_must_divide_the_control_period():
         MujocoPlant(p, 1e-5)
     pl = MujocoPlant(P.replace({"multibody": {"timestep_s": 2.5e-6}}), 1e-5)
     assert pl.substeps == 4 and pl.model.opt.timestep == pytest.approx(2.5e-6)
+    # Automatic: the fewest substeps with a step <= max_timestep_s (50 us).
+    assert MujocoPlant(P, 2e-6).substeps == 1
+    assert MujocoPlant(P, 5e-4).substeps == 10
+    assert MujocoPlant(P, 1e-3).substeps == 20
+    assert MujocoPlant(P, 1e-3, substeps=3).substeps == 3
     with pytest.raises(ScenarioError, match="substeps"):
         MujocoPlant(P, 1e-5, substeps=0)
     with pytest.raises(ScenarioError, match="valid"):
@@ -204,3 +209,16 @@ def test_bws_simulate_plant_mujoco_end_to_end(tmp_path):
     assert metrics["control_steps"] == 25000
     lines = (out / "timeseries.csv").read_text().splitlines()
     assert len(lines) > 40
+
+
+def test_automatic_substeps_keep_agreement_at_2khz():
+    """At 2 kHz one physics step per period is far off the exact lumped ZOH; the automatic
+    substeps (h <= 50 us) bring it back."""
+    sc = Scenario("constant", "partial", 2.0)
+    lp = simulate(GAINS_2KHZ, sc, "model-based", plant="lumped", control_rate_hz=2000, progress=False)
+    auto = simulate(GAINS_2KHZ, sc, "model-based", plant="mujoco", control_rate_hz=2000, progress=False)
+    one = simulate(GAINS_2KHZ, sc, "model-based", plant="mujoco", control_rate_hz=2000, progress=False,
+                   plant_options={"substeps": 1})
+    rms = lambda r: float(np.sqrt(np.mean((r["force_N"] - lp["force_N"]) ** 2)))  # noqa: E731
+    assert rms(auto) <= 0.01 * 300.0
+    assert rms(one) > 0.1 * 300.0
