@@ -28,7 +28,7 @@ logged columns), ``bws.parameters`` (every parameter, ``section.field`` -> JSON 
 
 Nothing is lost on a stop: each batch of rows from ``simulate`` (0.25 s of simulated time)
 is closed as its own chunk(s) and flushed to the operating system, with SIGINT and SIGTERM
-held off while a batch is written. SIGINT/SIGTERM (turned into a clean "interrupted" end
+held off (their Python handlers deferred) while a batch is written. SIGINT/SIGTERM (turned into a clean "interrupted" end
 by ``loop.simulate``) and divergence give a complete file whose summary says how the run
 ended. After SIGKILL the file has no summary or footer, but every chunk written before the
 kill is complete and :func:`read_mcap` with ``recover=True`` reads it back.
@@ -46,6 +46,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -281,16 +282,31 @@ def _now_utc() -> str:
 
 @contextmanager
 def _signals_held() -> Iterator[None]:
-    """Holds SIGINT/SIGTERM off while the block runs; they are delivered when it ends."""
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    except (AttributeError, ValueError, OSError):  # no POSIX signal masks here
-        yield
+    """Holds SIGINT/SIGTERM off while the block runs; they take effect when it ends.
+
+    Python runs signal handlers in the main thread between bytecodes, so a handler that
+    raises (KeyboardInterrupt) could stop a write half-way. Inside the block a recording
+    handler stands in; afterwards the old handlers return and each signal caught is
+    raised again, so SIGTERM still ends the run "interrupted" one batch later.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # handlers never run in this thread
         return
+    caught: list[int] = []
+
+    def hold(signum: int, frame: Any) -> None:
+        caught.append(signum)
+
+    old: dict[int, Any] = {}
     try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, hold)
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for sig, handler in old.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        for sig in dict.fromkeys(caught):
+            signal.raise_signal(sig)
 
 
 class RunLogger:

@@ -387,3 +387,53 @@ def test_simulate_writes_run_mcap_unless_no_mcap(tmp_path, capsys, monkeypatch):
     info = M.read_info(a / "run.mcap")
     assert info.ended == "completed" and info.channel(M.TOPIC_STATE).message_count == 300
     assert "simulate --duration 0.3" in info.metadata["bws.run"]["command_line"]
+
+
+def test_a_signal_during_a_write_waits_until_the_batch_is_written(tmp_path, monkeypatch):
+    import signal
+
+    path = tmp_path / "sig.mcap"
+    rows = np.zeros((250, len(LOG_COLUMNS)))
+    rows[:, 0] = np.arange(250) * 1e-3
+    real = M._add_messages_bulk if M._BULK_AVAILABLE else None
+
+    def write_and_get_signalled(writer, msgs, chunk_size):
+        half = len(msgs) // 2
+        real(writer, msgs[:half], chunk_size)
+        signal.raise_signal(signal.SIGTERM)  # as a `kill` landing mid-write
+        real(writer, msgs[half:], chunk_size)
+
+    def on_term(signum, frame):  # what loop.simulate installs
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
+                             argv=[], bulk=real is not None) as logger:
+                if real is not None:
+                    monkeypatch.setattr(M, "_add_messages_bulk", write_and_get_signalled)
+                else:  # pragma: no cover - public-API path
+                    monkeypatch.setattr(logger._writer, "add_message", _signal_once(logger._writer.add_message))
+                logger.on_rows(rows)
+                pytest.fail("the signal should end the run after the batch")  # pragma: no cover
+        assert signal.getsignal(signal.SIGTERM) is on_term  # the run's handler is back
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    info = M.read_info(path)
+    assert info.ended == "interrupted"
+    assert {info.channel(t).message_count for t in M.SERIES_TOPICS} == {250}  # whole batch
+
+
+def _signal_once(add):  # pragma: no cover - only without the fast path
+    import signal
+
+    state = {"n": 0}
+
+    def wrapped(*a, **k):
+        state["n"] += 1
+        if state["n"] == 100:
+            signal.raise_signal(signal.SIGTERM)
+        return add(*a, **k)
+
+    return wrapped
