@@ -72,7 +72,8 @@ class RenderSettings:
     ``width``/``height`` [px] (even, for yuv420p), ``fps`` [frames per s of video],
     ``speed`` (simulated s per s of video), ``camera`` (a camera of the scene, "free", or
     None for the scene's first camera), ``backend`` ("egl", "osmesa", or None: egl, then
-    osmesa), ``shadows`` (about 3.5x slower in software), ``crf``/``preset`` of libx264.
+    osmesa), ``high_quality`` (shadows, reflections and 4x multisampling: several times
+    slower in software GL), ``crf``/``preset`` of libx264.
     """
 
     width: int = 1280
@@ -81,7 +82,7 @@ class RenderSettings:
     speed: float = 1.0
     camera: str | None = None
     backend: str | None = None
-    shadows: bool = False
+    high_quality: bool = False
     crf: int = 23
     preset: str = "veryfast"
 
@@ -170,11 +171,12 @@ class RenderWorker:
     """
 
     def __init__(self, params: ParamSet, settings: RenderSettings, backend: str, *,
-                 standin: bool = False, env: dict[str, str] | None = None) -> None:
+                 effects: dict[str, Any] | None = None,
+                 env: dict[str, str] | None = None) -> None:
         self.params = params
+        self.effects = dict(effects or {})
         self.settings = settings
         self.backend = backend
-        self.standin = standin
         self.env = env
         self.info: dict[str, Any] = {}
         self.proc: subprocess.Popen[bytes] | None = None
@@ -195,9 +197,9 @@ class RenderWorker:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=env,
         )
         cfg = {
-            "params": self.params.to_dict(), "width": self.settings.width,
-            "height": self.settings.height, "camera": self.settings.camera,
-            "shadows": self.settings.shadows, "standin": self.standin,
+            "params": self.params.to_dict(), "effects": self.effects,
+            "width": self.settings.width, "height": self.settings.height,
+            "camera": self.settings.camera, "high_quality": self.settings.high_quality,
         }
         assert self.proc.stdin is not None and self.proc.stdout is not None
         try:
@@ -289,7 +291,8 @@ class RenderWorker:
         return BwsError(f"the render worker ({self.backend}) stopped: {tail or 'no message'}")
 
 
-def open_worker(params: ParamSet, settings: RenderSettings, *, standin: bool = False,
+def open_worker(params: ParamSet, settings: RenderSettings, *,
+                effects: dict[str, Any] | None = None,
                 env: dict[str, str] | None = None) -> RenderWorker:
     """Returns a started worker on ``settings.backend``, or on the first of egl, osmesa that works.
 
@@ -298,7 +301,7 @@ def open_worker(params: ParamSet, settings: RenderSettings, *, standin: bool = F
     tried = [settings.backend] if settings.backend else list(BACKENDS)
     errors = []
     for backend in tried:
-        w = RenderWorker(params, settings, backend, standin=standin, env=env)
+        w = RenderWorker(params, settings, backend, effects=effects, env=env)
         try:
             w.start()
             return w
@@ -349,6 +352,7 @@ class Overlay:
         self.font = _font(s)
         self.small = _font(max(8, round(s * 0.8)))
         self.line_h = int(s * 1.25)
+        self.label_h = int(getattr(self.small, "size", 10) * 1.3)
         # Plot box (bottom right) and a force axis that holds the reference with margin.
         self.pw, self.ph = int(width * 0.36), int(height * 0.28)
         self.px0 = width - self.pw - max(4, width // 80)
@@ -370,12 +374,15 @@ class Overlay:
         t, f, fr, u = self.t[row], self.f[row], self.fr[row], self.u[row]
         slack = bool(f <= SLACK_FORCE_N)
         pad = max(3, self.width // 160)
-        # Text panel (top left): darken, then write.
+        # Text panel (bottom left, above the label: the mechanism is at the top of the
+        # scene cameras): darken, then write.
         lines = [f"t  {t:8.3f} s" + (f"   x{self.speed:g}" if self.speed != 1.0 else ""),
                  f"F set {fr:8.1f} N", f"F     {f:8.1f} N", f"torque {u:7.3f} N m"]
-        tw = int(self.font.getlength("torque -00.000 N m  x0.25")) + 2 * pad
+        tw = min(self.width // 2, int(self.font.getlength("torque -00.000 N m  x0.25")) + 2 * pad)
         th = self.line_h * len(lines) + 2 * pad
-        box = frame[pad : pad + th, pad : pad + tw]
+        y_label = self.height - self.label_h - pad
+        y0 = max(0, y_label - th - pad)
+        box = frame[y0 : y0 + th, pad : pad + tw]
         box //= 3
         im = Image.fromarray(box)
         d = ImageDraw.Draw(im)
@@ -406,8 +413,8 @@ class Overlay:
             y += self.line_h + 2 * pad
         self._plot(frame, row)
         if self.label:
-            lh = int(getattr(self.small, "size", 10) * 1.3)
-            w = int(self.small.getlength(self.label)) + 2 * pad
+            lh = self.label_h
+            w = min(self.px0 - 2 * pad, int(self.small.getlength(self.label)) + 2 * pad)
             patch = frame[self.height - lh - pad : self.height - pad, pad : pad + w]
             patch //= 2
             im = Image.fromarray(patch)
@@ -446,10 +453,17 @@ class Overlay:
                 d.line(pts, fill=color, width=max(1, ph // 90))
             elif len(pts) == 2:
                 d.point(pts, fill=color)
-        d.text((m, m), f"rope force [N]  last {PLOT_WINDOW_S:g} s", font=self.small,
-               fill=(220, 220, 220))
-        d.text((pw - m - self.small.getlength(f"{hi:.0f}"), top), f"{hi:.0f}", font=self.small,
-               fill=(160, 160, 160))
+        x = m
+        for text, color in ((f"rope force [N], last {PLOT_WINDOW_S:g} s: ", (220, 220, 220)),
+                            ("set ", (120, 220, 255)), ("actual", (255, 220, 60))):
+            d.text((x, m), text, font=self.small, fill=color)
+            x += int(self.small.getlength(text))
+        for v, y in ((hi, top), (0.0, y_zero - self.label_h)):
+            if v == 0.0 and not top + self.label_h <= y:
+                continue
+            text = f"{v:.0f}"
+            d.text((pw - m - self.small.getlength(text), y), text, font=self.small,
+                   fill=(160, 160, 160))
         patch[...] = np.asarray(im)
 
 
@@ -665,8 +679,7 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
         "camera": settings.camera,
         "backend": worker.backend,
         "gl_renderer": worker.info.get("gl_renderer", ""),
-        "scene": worker.info.get("scene", ""),
-        "shadows": settings.shadows,
+        "high_quality": settings.high_quality,
         "render_wall_s": wall,
         "frames_per_s": done / wall if wall > 0 else None,
         **{k: v for k, v in times.items()},
@@ -691,7 +704,6 @@ def render_scenario(
     mcap: bool = True,
     argv: Sequence[str] | None = None,
     progress: bool | None = None,
-    standin: bool = False,
     worker_env: dict[str, str] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
     """Runs the scenario and writes FILE.mp4 and FILE.d/{metrics.json,timeseries.csv,run.mcap}.
@@ -706,21 +718,22 @@ def render_scenario(
     from bws_mj.results import prepare_out_dir, save_run
 
     out_mp4 = check_out_path(out_mp4)
-    if plant == "mujoco" and importlib.util.find_spec("bws_mj.mujoco_plant") is None:
-        raise BwsError("the MuJoCo plant (bws_mj.mujoco_plant) is not built yet; use --plant lumped")
+    if importlib.util.find_spec("bws_mj.mujoco_plant") is None:
+        raise BwsError("bws render needs the MuJoCo model (bws_mj.mujoco_plant), which is missing")
     side = prepare_out_dir(sidecar_dir(out_mp4))
-    scene = load_scene(params, standin=standin)
+    opts = dict(plant_options or {})
+    if plant == "mujoco":
+        opts.setdefault("seed", seed)
+    effects = opts if plant == "mujoco" else {}
+    scene = load_scene(params, effects=effects)
     cams = scene.camera_names()
     if settings.camera not in (None, "free") and settings.camera not in cams:
         raise BwsError(
             f"unknown --camera {settings.camera!r}; valid: {', '.join(cams + ['free'])}"
         )
-    opts = dict(plant_options or {})
-    if plant == "mujoco":
-        opts.setdefault("seed", seed)
     log_rate = max(float(log_rate_hz), 1.0 / settings.frame_period_sim_s)
     label = f"{controller} | {plant} | {scenario.reference}/{scenario.compensation}"
-    with open_worker(params, settings, standin=standin, env=worker_env) as worker:
+    with open_worker(params, settings, effects=effects, env=worker_env) as worker:
         logger = None
         if mcap:
             try:

@@ -6,9 +6,9 @@ mujoco long before it knows ``--backend``, so the frames are drawn here, in a ch
 started as ``python -m bws_mj.render_worker BACKEND`` that sets both variables before
 any import. The parent (:class:`bws_mj.render.RenderWorker`) speaks this protocol:
 
-- stdin, one JSON line: ``{"params": {...}, "width": W, "height": H, "camera": NAME|null,
-  "shadows": bool, "standin": bool}``;
-- reply, one JSON line: ``{"ok": true, "backend": ..., "gl_renderer": ..., "scene": ...}``
+- stdin, one JSON line: ``{"params": {...}, "effects": {...}, "width": W, "height": H,
+  "camera": NAME|null, "high_quality": bool}``;
+- reply, one JSON line: ``{"ok": true, "backend": ..., "gl_renderer": ...}``
   or ``{"ok": false, "kind": "backend"|"setup", "error": "..."}``;
 - then per frame, stdin: 6 float64 ``[cmd, motor_angle_rad, trolley1_x_m, trolley2_x_m,
   torso_z_m, rope_slack]`` (cmd 1 renders, 0 ends); reply: 1 float64 (seconds spent
@@ -79,13 +79,17 @@ def main(argv: list[str] | None = None) -> int:
         from bws_mj.params import ParamSet
         from bws_mj.render_scene import load_scene
 
-        scene = load_scene(ParamSet().replace(cfg["params"]), standin=bool(cfg.get("standin")))
+        scene = load_scene(ParamSet().replace(cfg["params"]), effects=cfg.get("effects") or {})
     except Exception as exc:  # noqa: BLE001 - reported to the parent with its type
         reply({"ok": False, "kind": "setup", "error": f"{type(exc).__name__}: {exc}"})
         return 2
     model, data = scene.model, scene.data
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+    high = bool(cfg.get("high_quality", False))
+    if not high:
+        # Software GL pays for every sample: 4x multisampling about doubles the frame time.
+        model.vis.quality.offsamples = 0
     try:
         import mujoco
 
@@ -105,8 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import time
 
-        if not cfg.get("shadows", False):
+        if not high:  # shadows and reflections each draw the scene once more
             renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         cam_name = cfg.get("camera")
         camera: object
         if cam_name in (None, "") and model.ncam > 0:
@@ -119,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         # One frame up front: a bad camera fails here, inside the handshake.
         renderer.update_scene(data, camera=camera)
         renderer.render()
-        reply({"ok": True, "backend": backend, "gl_renderer": gl_renderer, "scene": scene.source})
+        reply({"ok": True, "backend": backend, "gl_renderer": gl_renderer})
         handshaken = True
         req_bytes = 8 * REQUEST_FLOATS
         frame = np.empty((height, width, 3), dtype=np.uint8)

@@ -211,8 +211,8 @@ def test_overlay_flags_a_slack_rope_and_a_fall_and_plots_the_force():
     box = frames[399][ov.py0 : ov.py0 + ov.ph, ov.px0 : ov.px0 + ov.pw].astype(int)
     yellow = (box[..., 0] > 200) & (box[..., 1] > 180) & (box[..., 2] < 120)
     assert yellow.sum() > 100
-    # Different times give different text.
-    assert not np.array_equal(frames[50][:60, :160], frames[200][:60, :160])
+    # Different times give different text in the panel (bottom left).
+    assert not np.array_equal(frames[50][120:, :160], frames[399][120:, :160])
 
 
 def test_overlay_marks_the_last_frame_of_a_diverged_run():

@@ -43,7 +43,8 @@ def add_parser(sub) -> None:
                    help="a camera of the scene, or 'free' (default: the scene's first camera)")
     p.add_argument("--speed", type=positive_float, default=1.0,
                    help="simulated seconds per second of video (default %(default)s)")
-    p.add_argument("--shadows", action="store_true", help="draw shadows (about 3.5x slower in software)")
+    p.add_argument("--high-quality", action="store_true",
+                   help="shadows, reflections and 4x multisampling (several times slower in software GL)")
     p.add_argument("--no-mcap", action="store_true", help="do not write FILE.d/run.mcap")
     p.set_defaults(run=run)
 
@@ -52,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
     from bws_mj.render import RenderSettings, render_scenario
 
     settings = RenderSettings(width=args.width, height=args.height, fps=args.fps, speed=args.speed,
-                              camera=args.camera, backend=args.backend, shadows=args.shadows)
+                              camera=args.camera, backend=args.backend,
+                              high_quality=args.high_quality)
     params, scenario = scenario_from_args(args)
     result, stats = render_scenario(
         params, scenario, args.controller, out_mp4=args.out, settings=settings, plant=args.plant,
