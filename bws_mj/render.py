@@ -181,6 +181,7 @@ class RenderWorker:
         self.info: dict[str, Any] = {}
         self.proc: subprocess.Popen[bytes] | None = None
         self._stderr: Any = None
+        self._t_launch = 0.0
         self._frame_bytes = settings.width * settings.height * 3
 
     def start(self) -> dict[str, Any]:
@@ -188,6 +189,11 @@ class RenderWorker:
 
         Raises BackendError when the backend gives no context, BwsError on other failures.
         """
+        self.launch()
+        return self.wait_ready()
+
+    def launch(self) -> None:
+        """Starts the worker process and sends its set-up, without waiting for it."""
         env = dict(os.environ if self.env is None else self.env)
         env["MUJOCO_GL"] = self.backend
         env["PYOPENGL_PLATFORM"] = self.backend
@@ -201,12 +207,17 @@ class RenderWorker:
             "width": self.settings.width, "height": self.settings.height,
             "camera": self.settings.camera, "high_quality": self.settings.high_quality,
         }
-        assert self.proc.stdin is not None and self.proc.stdout is not None
+        assert self.proc.stdin is not None
         try:
             self.proc.stdin.write((json.dumps(cfg) + "\n").encode())
             self.proc.stdin.flush()
         except BrokenPipeError:
             pass
+        self._t_launch = time.perf_counter()
+
+    def wait_ready(self) -> dict[str, Any]:
+        """Waits for the launched worker's handshake (its first frame drawn); returns it."""
+        assert self.proc is not None and self.proc.stdout is not None
         ready, _, _ = select.select([self.proc.stdout], [], [], WORKER_START_TIMEOUT_S)
         line = self.proc.stdout.readline() if ready else b""
         try:
@@ -220,8 +231,8 @@ class RenderWorker:
             if kind == "backend":
                 raise BackendError(f"{self.backend}: {err}")
             raise BwsError(f"render worker ({self.backend}) failed to start: {err}")
-        self.info = reply
-        return reply
+        self.info = dict(reply, start_s=time.perf_counter() - self._t_launch)
+        return self.info
 
     def request(self, pose: Sequence[float], slack: bool) -> None:
         """Sends one pose [motor_angle_rad, trolley1_x_m, trolley2_x_m, torso_z_m]."""
@@ -291,6 +302,46 @@ class RenderWorker:
         return BwsError(f"the render worker ({self.backend}) stopped: {tail or 'no message'}")
 
 
+class WorkerLauncher:
+    """Returns a launch of render workers: the first backend starts at once, :meth:`wait`
+    returns the first that works (egl, then osmesa; or only ``settings.backend``).
+
+    :meth:`wait` raises BackendError naming every backend tried, why each failed and how to
+    install one. :meth:`close` ends a worker that was launched but not waited for.
+    """
+
+    def __init__(self, params: ParamSet, settings: RenderSettings, *,
+                 effects: dict[str, Any] | None = None, env: dict[str, str] | None = None) -> None:
+        self.backends = [settings.backend] if settings.backend else list(BACKENDS)
+        self._make = lambda b: RenderWorker(params, settings, b, effects=effects, env=env)
+        self._first: RenderWorker | None = self._make(self.backends[0])
+        self._first.launch()
+
+    def wait(self) -> RenderWorker:
+        errors = []
+        for k, backend in enumerate(self.backends):
+            if k == 0:
+                w, self._first = self._first, None
+                assert w is not None
+            else:
+                w = self._make(backend)
+                w.launch()
+            try:
+                w.wait_ready()
+                return w
+            except BackendError as exc:
+                errors.append(str(exc))
+        raise BackendError(
+            f"no OpenGL backend for offscreen rendering works (tried {', '.join(self.backends)}): "
+            + "; ".join(errors) + f". To render, {INSTALL_HINT}"
+        )
+
+    def close(self) -> None:
+        if self._first is not None:
+            self._first.close()
+            self._first = None
+
+
 def open_worker(params: ParamSet, settings: RenderSettings, *,
                 effects: dict[str, Any] | None = None,
                 env: dict[str, str] | None = None) -> RenderWorker:
@@ -298,19 +349,7 @@ def open_worker(params: ParamSet, settings: RenderSettings, *,
 
     Raises BackendError naming every backend tried, why each failed and how to install one.
     """
-    tried = [settings.backend] if settings.backend else list(BACKENDS)
-    errors = []
-    for backend in tried:
-        w = RenderWorker(params, settings, backend, effects=effects, env=env)
-        try:
-            w.start()
-            return w
-        except BackendError as exc:
-            errors.append(str(exc))
-    raise BackendError(
-        f"no OpenGL backend for offscreen rendering works (tried {', '.join(tried)}): "
-        + "; ".join(errors) + f". To render, {INSTALL_HINT}"
-    )
+    return WorkerLauncher(params, settings, effects=effects, env=env).wait()
 
 
 # ---------------------------------------------------------------------------------------
@@ -679,6 +718,7 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
         "camera": settings.camera,
         "backend": worker.backend,
         "gl_renderer": worker.info.get("gl_renderer", ""),
+        "worker_start_s": worker.info.get("start_s"),
         "high_quality": settings.high_quality,
         "render_wall_s": wall,
         "frames_per_s": done / wall if wall > 0 else None,
@@ -709,7 +749,8 @@ def render_scenario(
     """Runs the scenario and writes FILE.mp4 and FILE.d/{metrics.json,timeseries.csv,run.mcap}.
 
     Returns (RunResult, render statistics). The worker starts (and the backend is checked)
-    before the simulation, so a missing backend fails at once (BackendError, exit 2).
+    before the simulation, so a missing backend fails at once (BackendError, exit 2) and
+    leaves no files.
     """
     import importlib.util
 
@@ -720,20 +761,29 @@ def render_scenario(
     out_mp4 = check_out_path(out_mp4)
     if importlib.util.find_spec("bws_mj.mujoco_plant") is None:
         raise BwsError("bws render needs the MuJoCo model (bws_mj.mujoco_plant), which is missing")
-    side = prepare_out_dir(sidecar_dir(out_mp4))
     opts = dict(plant_options or {})
     if plant == "mujoco":
         opts.setdefault("seed", seed)
     effects = opts if plant == "mujoco" else {}
-    scene = load_scene(params, effects=effects)
-    cams = scene.camera_names()
-    if settings.camera not in (None, "free") and settings.camera not in cams:
-        raise BwsError(
-            f"unknown --camera {settings.camera!r}; valid: {', '.join(cams + ['free'])}"
-        )
+    launcher = WorkerLauncher(params, settings, effects=effects, env=worker_env)
+    try:  # the worker starts while this process builds its own copy of the scene
+        scene = load_scene(params, effects=effects)
+        cams = scene.camera_names()
+        if settings.camera not in (None, "free") and settings.camera not in cams:
+            raise BwsError(
+                f"unknown --camera {settings.camera!r}; valid: {', '.join(cams + ['free'])}"
+            )
+        worker = launcher.wait()
+    finally:
+        launcher.close()
+    try:
+        side = prepare_out_dir(sidecar_dir(out_mp4))
+    except BwsError:
+        worker.close()
+        raise
     log_rate = max(float(log_rate_hz), 1.0 / settings.frame_period_sim_s)
     label = f"{controller} | {plant} | {scenario.reference}/{scenario.compensation}"
-    with open_worker(params, settings, effects=effects, env=worker_env) as worker:
+    with worker:
         logger = None
         if mcap:
             try:

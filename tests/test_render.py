@@ -280,7 +280,7 @@ def test_two_second_render_decodes_to_the_expected_video(tmp_path, backend):
     toml = tmp_path / "low.toml"
     toml.write_text(LOW_GAINS_TOML)
     out = tmp_path / "v.mp4"
-    p = run_bws("render", "--plant", "lumped", "--params", str(toml), "--control-rate", "5000",
+    p = run_bws("render", "--params", str(toml), "--control-rate", "5000",  # MuJoCo plant
                 "--duration", "2", "--width", "320", "--height", "240", "--fps", "10",
                 "--backend", backend, "--out", str(out), timeout=120)
     assert p.returncode == 0, p.stderr
@@ -295,6 +295,7 @@ def test_two_second_render_decodes_to_the_expected_video(tmp_path, backend):
     metrics = json.loads((side / "metrics.json").read_text())
     r = metrics["render"]
     assert r["backend"] == backend and r["frames"] == 20 and r["ended"] == "completed"
+    assert metrics["plant"] == "mujoco" and metrics["ended"] == "completed"
     assert (side / "timeseries.csv").is_file()
     if r["mcap_video"]:
         from mcap.reader import make_reader
@@ -327,7 +328,7 @@ def test_no_working_backend_exits_2_naming_the_backends_and_how_to_install(tmp_p
     assert "Traceback" not in p.stderr
     for w in ("egl", "osmesa", "apt-get install", "libosmesa6"):
         assert w in p.stderr
-    assert not (tmp_path / "v.mp4").exists()
+    assert not (tmp_path / "v.mp4").exists() and not (tmp_path / "v.d").exists()
 
 
 def test_requested_backend_that_fails_raises_backend_error(tmp_path):
