@@ -47,6 +47,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from collections import Counter
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -61,6 +62,8 @@ from bws_mj.errors import McapError
 
 #: Uncompressed bytes after which a chunk is closed (each batch of rows closes one anyway).
 CHUNK_SIZE_BYTES = 256 * 1024
+#: Longest wall time [s] that video frames or transforms wait in an open chunk.
+FLUSH_INTERVAL_S = 1.0
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
@@ -351,6 +354,8 @@ class RunLogger:
         self._channels: dict[str, int] = {}
         self._series: list[tuple[int, str, Any]] = []  # (channel, %s template, getter)
         self._used: list[int] = []  # columns of LOG_COLUMNS that some channel logs
+        self._seq: dict[int, int] = {}  # next sequence number of the other channels
+        self._flushed_at = time.monotonic()
 
     # -- opening and closing ----------------------------------------------------------
     def __enter__(self) -> "RunLogger":
@@ -436,20 +441,21 @@ class RunLogger:
         t = rows[:, 0]
         if not (np.all(np.isfinite(t)) and t[0] >= 0):
             raise ValueError("row times t_s must be finite and >= 0")
-        msgs = self._messages(rows)
+        batch = self._messages(rows)
         with _signals_held():
             if self.bulk:
-                _add_messages_bulk(self._writer, msgs, self.chunk_size_bytes)
+                _add_messages_bulk(self._writer, batch, self.chunk_size_bytes)
             else:
                 add = self._writer.add_message
-                for cid, n, seq, data in msgs:
+                for cid, n, seq, data in zip(batch.cids.tolist(), batch.ns.tolist(),
+                                             batch.seqs.tolist(), batch.datas):
                     add(cid, n, data, n, seq)
             self.rows_logged += rows.shape[0]
             self.last_t_s = float(t[-1])
             self._flush()
 
-    def _messages(self, rows: np.ndarray) -> list[tuple[int, int, int, bytes]]:
-        """Returns (channel id, log time [ns], sequence, JSON) of each row's messages, row-major.
+    def _messages(self, rows: np.ndarray) -> "_Batch":
+        """Returns the messages of the rows: channel, log time [ns], sequence, JSON; row-major.
 
         Row-major order means every complete chunk holds whole rows of every channel (up
         to the one row where a size-limited chunk is cut).
@@ -457,9 +463,11 @@ class RunLogger:
         n_rows = rows.shape[0]
         ns_arr = np.rint(rows[:, 0] * 1e9).astype(np.int64)
         ns = ns_arr.tolist()
-        seq0 = self.rows_logged
         cids = self._row_cids
         k = len(cids)
+        batch_ns = np.repeat(ns_arr, k)
+        batch_cids = np.tile(np.array(cids, dtype=np.int64), n_rows)
+        batch_seqs = np.repeat(np.arange(self.rows_logged, self.rows_logged + n_rows, dtype=np.int64), k)
         if np.all(np.isfinite(rows[:, self._used])):
             # One %-format for the whole batch: the cost is float repr, not Python overhead.
             aug = np.empty((n_rows, 1 + rows.shape[1]), dtype=object)
@@ -468,15 +476,15 @@ class RunLogger:
             tmpl = self._batch_tmpl.get(n_rows)
             if tmpl is None:
                 tmpl = self._batch_tmpl[n_rows] = self._row_tmpl * n_rows
-            datas = (tmpl % tuple(aug[:, self._order].ravel().tolist())).encode().split(b"\n")
-            return [(cids[j % k], ns[j // k], seq0 + j // k, datas[j]) for j in range(n_rows * k)]
-        # JSON has no NaN or Infinity: those become null
-        vals = [[repr(v) if math.isfinite(v) else "null" for v in r] for r in rows[:, self._used].tolist()]
-        return [
-            (cid, n, seq0 + i, (tmpl_s % ((n // 1_000_000_000, n % 1_000_000_000) + get(v))).encode())
-            for i, (n, v) in enumerate(zip(ns, vals))
-            for cid, tmpl_s, get in self._series
-        ]
+            datas = (tmpl % tuple(aug[:, self._order].ravel().tolist())).encode().split(b"\n")[:-1]
+        else:  # JSON has no NaN or Infinity: those become null
+            vals = [[repr(v) if math.isfinite(v) else "null" for v in r] for r in rows[:, self._used].tolist()]
+            datas = [
+                (tmpl_s % ((n // 1_000_000_000, n % 1_000_000_000) + get(v))).encode()
+                for n, v in zip(ns, vals)
+                for _, tmpl_s, get in self._series
+            ]
+        return _Batch(batch_cids, batch_ns, batch_seqs, datas)
 
     # -- end of the run -----------------------------------------------------------------
     def finish(self, result: Any) -> None:
@@ -517,7 +525,8 @@ class RunLogger:
                "data": base64.b64encode(bytes(data)).decode("ascii"), "format": str(format)}
         cid = self._channel(TOPIC_VIDEO, COMPRESSED_VIDEO_SCHEMA)
         with _signals_held():
-            self._writer.add_message(cid, ns, _dumps(msg), ns, 0)
+            self._writer.add_message(cid, ns, _dumps(msg), ns, self._next_seq(cid))
+            self._flush_if_due()
 
     def log_frame_transforms(self, t_s: float, transforms: Sequence[Mapping[str, Any]]) -> None:
         """Writes poses of frames (foxglove.FrameTransforms) on /bws/transforms.
@@ -545,7 +554,8 @@ class RunLogger:
             out.append(item)
         cid = self._channel(TOPIC_TRANSFORMS, FRAME_TRANSFORMS_SCHEMA)
         with _signals_held():
-            self._writer.add_message(cid, ns, _dumps({"transforms": out}), ns, 0)
+            self._writer.add_message(cid, ns, _dumps({"transforms": out}), ns, self._next_seq(cid))
+            self._flush_if_due()
 
     def flush(self) -> None:
         """Closes the chunk in progress and hands everything written to the OS."""
@@ -577,6 +587,18 @@ class RunLogger:
 
     def _flush(self) -> None:
         self._writer.flush()  # closes the chunk, writes its message indexes, flushes the stream
+        self._flushed_at = time.monotonic()
+
+    def _flush_if_due(self) -> None:
+        # Frames come one by one: close a chunk at least every FLUSH_INTERVAL_S of wall time
+        # so that a killed render keeps its frames up to then.
+        if time.monotonic() - self._flushed_at >= FLUSH_INTERVAL_S:
+            self._flush()
+
+    def _next_seq(self, cid: int) -> int:
+        n = self._seq.get(cid, 0)
+        self._seq[cid] = n + 1
+        return n
 
     def _write_start_metadata(self) -> None:
         w = self._writer
@@ -646,59 +668,90 @@ def _message_index(channel_id: int) -> Any:
 
 
 _PackedMessageIndex: Any = None
-_MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, 2 times
+
+
+@dataclass
+class _Batch:
+    """Returns messages to write: channel ids, log times [ns], sequences (int64 arrays), JSON."""
+
+    cids: np.ndarray
+    ns: np.ndarray
+    seqs: np.ndarray
+    datas: list[bytes]
+
+    def __len__(self) -> int:
+        return len(self.datas)
+
+    def __getitem__(self, s: slice) -> "_Batch":
+        return _Batch(self.cids[s], self.ns[s], self.seqs[s], self.datas[s])
+
+
+#: A Message record's fixed part: opcode, record length, channel, sequence, log and publish time.
+_MESSAGE_HEADER = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])
+assert _MESSAGE_HEADER.itemsize == 31
 _MESSAGE_OPCODE = 0x05
 
 
-def _add_messages_bulk(writer: Any, msgs: Sequence[tuple[int, int, int, bytes]], chunk_size: int) -> None:
+def _add_messages_bulk(writer: Any, batch: _Batch, chunk_size: int) -> None:
     """Appends messages to the writer's open chunk as ``Writer.add_message`` would, faster.
 
     Writes the same bytes, message indexes and statistics as calling
     ``add_message(channel_id, log_time, data, log_time, sequence)`` for each message in
-    turn (mcap-python 1.x internals; a test compares both byte for byte). ``msgs``:
-    (channel id, log time [ns], sequence, JSON bytes).
+    turn, with the record headers built by numpy (mcap-python 1.x internals; a test
+    compares both paths byte for byte).
     """
+    m = len(batch)
+    if m == 0:
+        return
     stats = writer._Writer__statistics
     cb = writer._Writer__chunk_builder
-    finalize = writer._Writer__finalize_chunk
-    pack = _MESSAGE_HEADER.pack
-    indices = cb.message_indices
-
-    def account(seg: Sequence[tuple[int, int, int, bytes]]) -> None:
-        # The statistics and chunk times add_message keeps, for a run of messages at once.
-        lo = min(m[1] for m in seg)
-        hi = max(m[1] for m in seg)
+    lens = np.fromiter(map(len, batch.datas), dtype=np.int64, count=m)
+    hdr = np.empty(m, dtype=_MESSAGE_HEADER)
+    hdr["op"] = _MESSAGE_OPCODE
+    hdr["length"] = 22 + lens
+    hdr["channel"] = batch.cids
+    hdr["sequence"] = batch.seqs
+    hdr["log_time"] = batch.ns
+    hdr["publish_time"] = batch.ns
+    hb = hdr.tobytes()
+    rec_end = np.cumsum(31 + lens)  # end of each record, relative to the batch start
+    i0 = 0
+    while i0 < m:
+        start = cb.record_writer.count
+        base = 0 if i0 == 0 else int(rec_end[i0 - 1])
+        ends = start + rec_end[i0:] - base
+        # Writer closes the chunk after the message that takes it past chunk_size.
+        over = np.flatnonzero(ends > chunk_size)
+        i1 = m if len(over) == 0 else i0 + int(over[0]) + 1
+        offs = (ends[: i1 - i0] - (31 + lens[i0:i1])).tolist()
+        seg_ns = batch.ns[i0:i1]
+        seg_cids = batch.cids[i0:i1]
+        parts: list[bytes] = []
+        for j, d in zip(range(i0, i1), batch.datas[i0:i1]):
+            parts.append(hb[31 * j : 31 * j + 31])
+            parts.append(d)
+        cb.record_writer._buffer.write(b"".join(parts))
+        # The message indexes, statistics and chunk times add_message keeps.
+        ns_list = seg_ns.tolist()
+        cid_list = seg_cids.tolist()
+        for cid in dict.fromkeys(cid_list):  # first-appearance order, as add_message makes it
+            sel = np.flatnonzero(seg_cids == cid).tolist()
+            index = cb.message_indices.get(cid)
+            if index is None:
+                index = cb.message_indices[cid] = _message_index(cid)
+            index.records.extend([(ns_list[i], offs[i]) for i in sel])
+            stats.channel_message_counts[cid] += len(sel)
+        lo, hi = int(seg_ns.min()), int(seg_ns.max())
         stats.message_start_time = lo if stats.message_count == 0 else min(lo, stats.message_start_time)
         stats.message_end_time = max(hi, stats.message_end_time)
-        stats.message_count += len(seg)
-        for cid, count in Counter(m[0] for m in seg).items():
-            stats.channel_message_counts[cid] += count
+        stats.message_count += i1 - i0
         cb.message_start_time = lo if cb.num_messages == 0 else min(lo, cb.message_start_time)
         cb.message_end_time = max(hi, cb.message_end_time)
-        cb.num_messages += len(seg)
-
-    parts: list[bytes] = []
-    offset = cb.record_writer.count
-    i0 = 0
-    for i, (cid, n, seq, data) in enumerate(msgs):
-        index = indices.get(cid)
-        if index is None:
-            index = indices[cid] = _message_index(cid)
-        index.records.append((n, offset))
-        parts.append(pack(_MESSAGE_OPCODE, 22 + len(data), cid, seq, n, n))
-        parts.append(data)
-        offset += 31 + len(data)
-        if offset > chunk_size:  # Writer closes the chunk after the message that overflows it
-            cb.record_writer._buffer.write(b"".join(parts))
-            parts.clear()
-            account(msgs[i0 : i + 1])
-            i0 = i + 1
-            finalize()
-            indices = cb.message_indices
-            offset = cb.record_writer.count
-    if parts:
-        cb.record_writer._buffer.write(b"".join(parts))
-        account(msgs[i0:])
+        cb.num_messages += i1 - i0
+        if len(over):
+            writer._Writer__finalize_chunk()
+        i0 = i1
 
 
 _BULK_AVAILABLE = _bulk_available()

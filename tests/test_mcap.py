@@ -397,11 +397,11 @@ def test_a_signal_during_a_write_waits_until_the_batch_is_written(tmp_path, monk
     rows[:, 0] = np.arange(250) * 1e-3
     real = M._add_messages_bulk if M._BULK_AVAILABLE else None
 
-    def write_and_get_signalled(writer, msgs, chunk_size):
-        half = len(msgs) // 2
-        real(writer, msgs[:half], chunk_size)
+    def write_and_get_signalled(writer, batch, chunk_size):
+        half = len(batch) // 2
+        real(writer, batch[:half], chunk_size)
         signal.raise_signal(signal.SIGTERM)  # as a `kill` landing mid-write
-        real(writer, msgs[half:], chunk_size)
+        real(writer, batch[half:], chunk_size)
 
     def on_term(signum, frame):  # what loop.simulate installs
         raise KeyboardInterrupt
@@ -437,3 +437,24 @@ def _signal_once(add):  # pragma: no cover - only without the fast path
         return add(*a, **k)
 
     return wrapped
+
+
+def test_everything_on_disk_while_open_is_recoverable(tmp_path, monkeypatch):
+    """A copy of the file taken mid-run (as a SIGKILL leaves it) holds every flushed message."""
+    monkeypatch.setattr(M, "FLUSH_INTERVAL_S", 0.0)  # close a chunk after every frame
+    path, snap = tmp_path / "live.mcap", tmp_path / "killed.mcap"
+    rows = np.zeros((250, len(LOG_COLUMNS)))
+    rows[:, 0] = np.arange(250) * 1e-3
+    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="mujoco",
+                     argv=[]) as logger:
+        logger.on_rows(rows)
+        for i in range(3):
+            logger.log_video_frame(0.04 * i, b"frame%d" % i)
+        snap.write_bytes(path.read_bytes())
+    with pytest.raises(McapError, match="truncated"):
+        M.read_info(snap)
+    info = M.read_info(snap, recover=True)
+    assert info.channel(M.TOPIC_STATE).message_count == 250
+    assert info.channel(M.TOPIC_VIDEO).message_count == 3
+    frames = [m for _, m in _messages(snap, M.TOPIC_VIDEO, recover=True)]
+    assert [base64.b64decode(f["data"]) for f in frames] == [b"frame0", b"frame1", b"frame2"]
