@@ -44,6 +44,7 @@
     <material name="harness_yellow" rgba="0.95 0.80 0.10 1"/>
     <material name="skin" rgba="0.85 0.68 0.55 1"/>
     <material name="shirt" rgba="0.25 0.45 0.70 1"/>
+    <material name="trousers" rgba="0.20 0.20 0.28 1"/>
   </asset>
 
   <worldbody>
@@ -110,6 +111,10 @@
       <geom name="harness_belt" type="cylinder" pos="0 0 -0.36" size="0.16 0.04" material="harness_yellow"/>
       <geom name="torso_trunk" type="capsule" fromto="0 0 -0.52 0 0 -0.16" size="0.14" material="shirt"/>
       <geom name="torso_head" type="sphere" pos="0 0 -0.02" size="0.10" material="skin"/>
+      <geom name="torso_leg_left" type="capsule" fromto="0 0.08 -0.55 0 0.08 -1.04" size="0.065" material="trousers"/>
+      <geom name="torso_leg_right" type="capsule" fromto="0 -0.08 -0.55 0.04 -0.08 -1.04" size="0.065" material="trousers"/>
+      <geom name="torso_arm_left" type="capsule" fromto="0 0.19 -0.2 0.03 0.2 -0.55" size="0.045" material="shirt"/>
+      <geom name="torso_arm_right" type="capsule" fromto="0 -0.19 -0.2 0.03 -0.2 -0.55" size="0.045" material="shirt"/>
     </body>
   </worldbody>
 

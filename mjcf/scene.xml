@@ -24,12 +24,12 @@
     <geom name="treadmill" type="box" pos="-0.04 0 0.06" size="0.75 0.30 0.06" material="treadmill_frame" contype="0" conaffinity="0"/>
     <geom name="treadmill_belt" type="box" pos="-0.04 0 0.125" size="0.70 0.25 0.005" material="treadmill_belt" contype="0" conaffinity="0"/>
     <!-- Side view along -y: rails, trolleys, springs and the rope path in one picture. -->
-    <camera name="side" pos="0.50 -3.2 1.75" xyaxes="1 0 0 0 0.12 1"/>
+    <camera name="side" pos="0.55 -3.3 1.3" xyaxes="1 0 0 0 0.052 0.999"/>
     <!-- Front view along +x: rope going down to the harness, trolleys behind. -->
     <camera name="front" pos="-2.8 0 1.8" xyaxes="0 -1 0 0.15 0 1"/>
     <!-- Close-up of the drive: rotor, screw, trolley 1, springs, trolley 2. -->
     <camera name="drive" pos="0.85 -0.9 2.45" xyaxes="1 0 0 0 0.3 1"/>
     <!-- Overview from a corner. -->
-    <camera name="overview" mode="targetbody" target="trolley2" pos="-1.8 -2.6 2.9"/>
+    <camera name="overview" pos="-1.6 -2.6 2.5" xyaxes="0.771 -0.637 0 0.181 0.219 0.959"/>
   </worldbody>
 </mujoco>
