@@ -76,6 +76,15 @@ GAINSETS: dict[str, dict[str, Any]] = {
     "rate_1khz_paper_structure": {
         "control_rate_hz": 1000.0, "controller": "model-based", "lambda_i_per_s2": 0.0,
     },
+    # Also radius <= 0.98 with a one-period measurement delay (search(robust_to_delay=True)).
+    "rate_2khz_delay_robust": {
+        "control_rate_hz": 2000.0, "controller": "force-integral", "lambda_i_per_s2": 1.0e5,
+        "robust_to_delay": True,
+    },
+    "rate_5khz_delay_robust": {
+        "control_rate_hz": 5000.0, "controller": "model-based", "lambda_i_per_s2": 0.0,
+        "robust_to_delay": True,
+    },
 }
 
 
@@ -186,6 +195,7 @@ def search(
     radius_target: float = RADIUS_TARGET,
     error_goal_n: float = 0.5 * MAX_ERROR_TARGET_N,
     n_grid: int = 10,
+    robust_to_delay: bool = False,
 ) -> list[dict[str, Any]]:
     """Returns the candidates of the grid with radius <= radius_target, best first.
 
@@ -193,6 +203,8 @@ def search(
     {0.005, 0.01, 0.02} f, Lambda_p in [30, 1500] f, K_Dp in [3e-4, 8e-3] f (log-spaced,
     n_grid each) and Lambda_i in [1e3, 1e5] (force-integral only). Order: candidates with
     a predicted error <= error_goal_n by increasing radius, then the rest by error.
+    ``robust_to_delay``: the radius is the larger of the loop without and with a one-period
+    measurement delay (:func:`bws_mj.stability.sampled_map`), so both must meet the target.
     """
     base = base or ParamSet()
     f = rate_hz / 1000.0
@@ -207,6 +219,8 @@ def search(
             (lambda pp, dt, li=li: _force_integral(pp, dt, li)) if force_integral else "model-based"
         )
         rho = st.spectral_radius(p, spec, rate_hz)
+        if robust_to_delay and rho <= radius_target:
+            rho = max(rho, st.spectral_radius(p, spec, rate_hz, measurement_delay=True))
         if rho <= radius_target:
             out.append({"lambda_a": la, "k_da": kda, "lambda_p": float(lp), "k_dp": float(kdp),
                         "lambda_i_per_s2": float(li), "radius": rho,
@@ -273,6 +287,7 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
     spec = gs.controller_spec()
     ev = st.sampled_eigenvalues(gs.params, spec, gs.control_rate_hz)
     rho = float(np.max(np.abs(ev)))
+    rho_delay = st.spectral_radius(gs.params, spec, gs.control_rate_hz, measurement_delay=True)
     res = run(gs.params, Scenario("constant", EVAL_COMPENSATION, duration_s), spec,
               gs.control_rate_hz, log_rate_hz=gs.control_rate_hz)
     m = res.metrics
@@ -284,6 +299,7 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
         "gains": gs.overrides.get("gains", {}),
         "lambda_i_per_s2": gs.lambda_i_per_s2,
         "spectral_radius": rho,
+        "spectral_radius_with_delay": rho_delay,
         "eigenvalues_z": [[float(z.real), float(z.imag)] for z in ev],
         "equivalent_continuous_per_s": [
             [float(v.real), float(v.imag)] for v in st.equivalent_continuous(ev, gs.control_rate_hz)
@@ -305,6 +321,7 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
     err = out["max_force_error_after_5s_N"]
     tq = out["max_abs_torque_after_5s_Nm"]
     out["meets_radius"] = rho <= RADIUS_TARGET
+    out["meets_radius_with_delay"] = rho_delay <= RADIUS_TARGET
     out["meets_error"] = err is not None and err <= MAX_ERROR_TARGET_N
     out["meets_torque_after_5s"] = tq is not None and tq <= MAX_TORQUE_TARGET_NM
     out["meets_all"] = bool(out["meets_radius"] and out["meets_error"] and out["meets_torque_after_5s"])
@@ -314,3 +331,60 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
 def evaluate_all(names: Sequence[str] | None = None, **kw: Any) -> list[dict[str, Any]]:
     """Returns :func:`evaluate` of each shipped gain set (all by default)."""
     return [evaluate(load_gainset(n), **kw) for n in (names or list(GAINSETS))]
+
+
+#: The MuJoCo plant's richer effects (bws_mj.mujoco_plant.EFFECTS) evaluated one by one,
+#: then all together without and with the servo torque limit.
+MUJOCO_EFFECT_CASES: dict[str, dict[str, Any]] = {
+    "lumped assumptions": {},
+    "trolley1_mass": {"trolley1_mass": True},
+    "friction": {"friction": True},
+    "rope_damping": {"rope_damping": True},
+    "force_noise": {"force_noise": True},
+    "force_quantization": {"force_quantization": True},
+    "measurement_delay": {"measurement_delay": True},
+    "compliant": {"compliant": True},
+    "torque_limit": {"torque_limit": True},
+    "all but torque_limit": {"trolley1_mass": True, "friction": True, "rope_damping": True,
+                             "force_noise": True, "force_quantization": True,
+                             "measurement_delay": True, "compliant": True},
+    "all": {"trolley1_mass": True, "friction": True, "rope_damping": True, "torque_limit": True,
+            "force_noise": True, "force_quantization": True, "measurement_delay": True,
+            "compliant": True},
+}
+#: Physics substeps per control period on the MuJoCo plant (the 99 Hz rope mode and the
+#: rope's stiffness need a step well below 1 ms).
+MUJOCO_SUBSTEPS = 10
+
+
+def evaluate_mujoco(
+    gs: GainSet,
+    cases: dict[str, dict[str, Any]] | None = None,
+    *,
+    duration_s: float = EVAL_DURATION_S,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """Returns the evaluation scenario's figures on the MuJoCo plant, one row per effect case.
+
+    Needs :mod:`bws_mj.mujoco_plant`; the physics step is period / MUJOCO_SUBSTEPS.
+    """
+    from bws_mj.mujoco_plant import MujocoPlant
+
+    rate = gs.control_rate_hz
+    p = gs.params.replace({"multibody": {"timestep_s": 1.0 / rate / MUJOCO_SUBSTEPS}})
+    rows = []
+    for label, effects in (cases or MUJOCO_EFFECT_CASES).items():
+        ctrl = st.build_controller(gs.controller_spec(), p, 1.0 / rate)
+        plant = MujocoPlant(p, 1.0 / rate, seed=seed, **effects)
+        r = simulate(p, Scenario("constant", EVAL_COMPENSATION, duration_s), ctrl, plant=plant,
+                     control_rate_hz=rate, progress=False)
+        m = r.metrics
+        err, tq = m["max_force_error_N"], m["max_abs_torque_window_Nm"]
+        rows.append({
+            "gainset": gs.name, "case": label, "effects": effects, "ended": m["ended"],
+            "max_force_error_after_5s_N": err, "max_abs_torque_after_5s_Nm": tq,
+            "max_abs_torque_whole_run_Nm": m["max_abs_torque_Nm"],
+            "meets_error": bool(m["stable"] and err is not None and err <= MAX_ERROR_TARGET_N),
+            "meets_torque_after_5s": bool(m["stable"] and tq is not None and tq <= MAX_TORQUE_TARGET_NM),
+        })
+    return rows

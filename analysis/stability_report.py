@@ -24,6 +24,7 @@ from bws_mj.scenarios import Scenario
 #: Rates of the simulation cross-check, relative to the bracket of the minimum rate.
 CHECK_ABOVE, CHECK_BELOW = 1.05, 0.95
 CHECK_DURATION_S = 0.2
+CHECK_MAX_DURATION_S = 20.0
 #: A cross-check run "settles" when |s_p| at its end is below this fraction of its peak
 #: (the fast modes that decide stability have decayed; the slow -Lambda modes need not).
 SETTLED_SP_FRACTION = 1e-3
@@ -79,8 +80,8 @@ def minimum_rate_section(
 ) -> dict[str, Any]:
     """Returns the bracket of the minimum stable rate and the simulation cross-check.
 
-    Full compensation, constant 300 N, CHECK_DURATION_S at CHECK_ABOVE x the stable end and
-    CHECK_BELOW x the unstable end: the first must stay bounded with |s_p| at the end below
+    Constant 300 N without torso motion (the free response), at CHECK_ABOVE x the stable end and CHECK_BELOW x
+    the unstable end, each run long enough for its slowest mode (from the radius): the first must stay bounded with |s_p| at the end below
     SETTLED_SP_FRACTION of its peak, the second must diverge (metrics["stable"] False).
     """
     lo, hi = st.stable_rate_bracket(params, controller)
@@ -92,20 +93,33 @@ def minimum_rate_section(
     if check and lo > 0:
         runner = run or (lambda p, sc, c, rate: simulate(p, sc, c, control_rate_hz=rate,
                                                          log_rate_hz=1000.0, progress=False))
-        sc = Scenario("constant", "full", CHECK_DURATION_S)
-        above = runner(params, sc, controller, CHECK_ABOVE * hi)
-        below = runner(params, sc, controller, CHECK_BELOW * lo)
+        f_above, f_below = CHECK_ABOVE * hi, CHECK_BELOW * lo
+        rho_above = st.spectral_radius(params, controller, f_above)
+        rho_below = st.spectral_radius(params, controller, f_below)
+        # Long enough for the slowest mode to decay by SETTLED_SP_FRACTION (above) and for
+        # the growing one to pass the divergence limits (below), at least CHECK_DURATION_S.
+        dur_above = float(np.clip(3.0 * math.log(1 / SETTLED_SP_FRACTION) / -math.log(rho_above)
+                                  / f_above, CHECK_DURATION_S, CHECK_MAX_DURATION_S))
+        dur_below = float(np.clip(3.0 * math.log(1e6) / math.log(rho_below) / f_below,
+                                  CHECK_DURATION_S, CHECK_MAX_DURATION_S))
+        # No torso motion: the check sees the free response to the 300 N step only.
+        still = params.replace({"torso": {"amplitude_m": 0.0}})
+        above = runner(still, Scenario("constant", "full", dur_above), controller, f_above)
+        below = runner(still, Scenario("constant", "full", dur_below), controller, f_below)
         sp = np.abs(above["s_p_N_per_s"])
         decay = float(sp[-1] / max(sp.max(), 1e-300))
         settled = bool(above.metrics["stable"] and decay <= SETTLED_SP_FRACTION)
         out["check"] = {
-            "duration_s": CHECK_DURATION_S,
-            "above_rate_hz": CHECK_ABOVE * hi,
+            "duration_above_s": dur_above,
+            "duration_below_s": dur_below,
+            "radius_above": rho_above,
+            "radius_below": rho_below,
+            "above_rate_hz": f_above,
             "above_stable": bool(above.metrics["stable"]),
             "above_final_force_error_N": float(abs(above["force_error_N"][-1])),
             "above_final_over_peak_s_p": decay,
             "above_settled": settled,
-            "below_rate_hz": CHECK_BELOW * lo,
+            "below_rate_hz": f_below,
             "below_stable": bool(below.metrics["stable"]),
             "below_diverged_at_s": below.metrics["simulated_s"],
             "agrees": bool(settled and not below.metrics["stable"]),
@@ -215,24 +229,35 @@ def build(
     control_rate_hz: float | None,
     out: Path,
     *,
+    spec: st.ControllerSpec | None = None,
     lyapunov_duration_s: float = 1.0,
     gainsets: bool = False,
     adaptive_safety: bool = False,
+    mujoco: bool = False,
     plots: bool = True,
 ) -> dict[str, Any]:
-    """Returns the report dict and writes DIR/stability.md, DIR/stability.json and PNGs."""
+    """Returns the report dict and writes DIR/stability.md, DIR/stability.json and PNGs.
+
+    ``spec`` overrides how the controller is built for the sampled analysis (a factory,
+    e.g. a force-integral gain set's, with its Lambda_i); ``controller`` names it.
+    """
     out = prepare_out_dir(out)
-    spec: st.ControllerSpec = controller
+    spec = spec if spec is not None else controller
     rate = control_rate_hz or st.default_control_rate_hz(params, "model-based")
     rep: dict[str, Any] = {
         "controller": controller,
         "control_rate_hz": rate,
         "gains": params.to_dict()["gains"],
     }
+    li = getattr(st.build_controller(spec, params, 1.0 / rate), "lambda_i_per_s2", None)
+    if li is not None:
+        rep["lambda_i_per_s2"] = li
     rep["continuous"] = continuous_section(params, controller)
     rep["sampled"] = sampled_section(params, spec, rate)
+    rep["sampled"]["spectral_radius_with_delay"] = st.spectral_radius(
+        params, spec, rate, measurement_delay=True)
     runner = None
-    if controller == "force-integral":
+    if controller == "force-integral" or callable(spec):
         from analysis.gain_design import run as gd_run
 
         runner = lambda p, sc, c, f: gd_run(p, sc, c, f)  # noqa: E731
@@ -245,6 +270,10 @@ def build(
 
         rep["gainsets"] = evaluate_all()
         rep["paper_structure_limit"] = [paper_structure_limit(f) for f in (1000.0, 2000.0, 5000.0)]
+    if mujoco:
+        from analysis.gain_design import GAINSETS, evaluate_mujoco, load_gainset
+
+        rep["mujoco"] = [row for n in GAINSETS for row in evaluate_mujoco(load_gainset(n))]
     if adaptive_safety:
         from analysis import adaptive_safety as ads
 
@@ -299,7 +328,8 @@ def to_markdown(rep: dict[str, Any]) -> str:
     """Returns the report as markdown."""
     c, s, m = rep["continuous"], rep["sampled"], rep["minimum_rate"]
     L = [f"# Stability report: {rep['controller']}", ""]
-    L += ["Gains: " + ", ".join(f"{k} = {v:g}" for k, v in rep["gains"].items()), ""]
+    L += ["Gains: " + ", ".join(f"{k} = {v:g}" for k, v in rep["gains"].items())
+          + (f", Lambda_i = {rep['lambda_i_per_s2']:g} 1/s^2" if "lambda_i_per_s2" in rep else ""), ""]
     L += ["## Continuous time (lumped plant, Eq. (1), law (A6)-(A8))", ""]
     if c["note"]:
         L += [c["note"], ""]
@@ -313,7 +343,8 @@ def to_markdown(rep: dict[str, Any]) -> str:
     L += [f"## Sampled loop at {s['control_rate_hz']:g} Hz", "",
           f"Spectral radius {s['spectral_radius']:.6f}: {'stable' if s['stable'] else '**unstable**'}. "
           f"Margin 0.98 on all eigenvalues: {'met' if s['margin_0p98_all_eigenvalues'] else 'not met'} "
-          f"(a slow pole -Lambda needs Lambda >= {s['lambda_needed_for_0p98_per_s']:.3g}/s for it).", "",
+          f"(a slow pole -Lambda needs Lambda >= {s['lambda_needed_for_0p98_per_s']:.3g}/s for it). "
+          f"With a one-period measurement delay the radius is {s['spectral_radius_with_delay']:.6f}.", "",
           "| z | abs(z) | equivalent continuous [1/s] |", "|---|---|---|"]
     for zz, eq in zip(s["eigenvalues_z"], s["equivalent_continuous_per_s"]):
         L.append(f"| {_c(zz[:2])} | {zz[2]:.6f} | {_c(eq)} |")
@@ -323,7 +354,7 @@ def to_markdown(rep: dict[str, Any]) -> str:
           + (f" (radius {m['radius_at_unstable']:.6f})." if m["radius_at_unstable"] is not None else ".")]
     if "check" in m:
         ck = m["check"]
-        L += ["", f"Simulation ({ck['duration_s']:g} s, full compensation, 300 N): at {ck['above_rate_hz']:.6g} Hz "
+        L += ["", f"Simulation (300 N step, torso at rest; {ck['duration_above_s']:.3g} s and {ck['duration_below_s']:.3g} s): at {ck['above_rate_hz']:.6g} Hz "
               f"stable={ck['above_stable']}, final abs(s_p)/peak {ck['above_final_over_peak_s_p']:.2e}; at "
               f"{ck['below_rate_hz']:.6g} Hz stable={ck['below_stable']} (ended at {ck['below_diverged_at_s']:.4g} s). "
               f"Agreement: {ck['agrees']}."]
@@ -343,11 +374,12 @@ def to_markdown(rep: dict[str, Any]) -> str:
                      f"{a['max_cross_over_claimed']:.3g} | {a['rms_disturbance_W']:.3g} | {a['rms_residual_W']:.3g} |")
     if "gainsets" in rep:
         L += ["", "## Gain sets for practical rates (lumped, partial compensation, 300 N, torso (101))", "",
-              "| set | controller | rate [Hz] | radius | min rate [Hz] | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | "
+              "| set | controller | rate [Hz] | radius | radius, 1-period delay | min rate [Hz] | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | "
               "abs(torque) <= 5 from [s] | whole-run max abs(torque) [N m] | sigmoid (102) whole-run [N m] | targets |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for g in rep["gainsets"]:
             L.append(f"| {g['name']} | {g['controller']} | {g['control_rate_hz']:g} | {g['spectral_radius']:.4f} | "
+                     f"{g['spectral_radius_with_delay']:.4f} | "
                      f"{g['minimum_stable_rate_hz']:.4g} | {g['max_force_error_after_5s_N']:.3f} | "
                      f"{g['max_abs_torque_after_5s_Nm']:.3f} | {g['torque_within_target_from_s']:.4g} | "
                      f"{g['max_abs_torque_whole_run_Nm']:.4g} | {g.get('sigmoid_max_abs_torque_whole_run_Nm', float('nan')):.4g} | "
@@ -357,6 +389,14 @@ def to_markdown(rep: dict[str, Any]) -> str:
                 L.append(f"\nPaper structure at {lim['rate_hz']:g} Hz: largest K_Dp Lambda_p with radius <= 0.98 "
                          f"{lim['max_kdp_lambda_p']:.3g} (about {lim['needed_kdp_lambda_p_approx']:.3g} needed); best "
                          f"predicted error {lim['best_predicted_error_N']:.3g} N.")
+    if "mujoco" in rep:
+        L += ["", "## Gain sets on the MuJoCo plant (partial compensation, 300 N, 8 s, 10 physics steps per period)", "",
+              "| set | effects | ended | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | targets |", "|---|---|---|---|---|---|"]
+        for r in rep["mujoco"]:
+            e, q = r["max_force_error_after_5s_N"], r["max_abs_torque_after_5s_Nm"]
+            L.append(f"| {r['gainset']} | {r['case']} | {r['ended']} | {e if e is None else f'{e:.4g}'} | "
+                     f"{q if q is None else f'{q:.4g}'} | "
+                     f"{'met' if r['meets_error'] and r['meets_torque_after_5s'] else 'NOT met'} |")
     if "adaptive_safety" in rep:
         a = rep["adaptive_safety"]
         L += ["", "## Adaptive law: projection of a_hat_4 and initial estimates", "",

@@ -237,11 +237,15 @@ def sampled_map(
     controller: ControllerSpec,
     rate_hz: float,
     estimates: np.ndarray | None = None,
+    *,
+    measurement_delay: bool = False,
 ) -> np.ndarray:
     """Returns the one-period map of the sampled closed loop at ``rate_hz``.
 
     Shape (6, 6) for the paper's controllers, (6 + extra, 6 + extra) for a controller
-    whose state has entries beyond the paper kernel's (e.g. the force integral).
+    whose state has entries beyond the paper kernel's (e.g. the force integral), plus 4
+    with ``measurement_delay`` (the controller sees the previous period's [theta_a,
+    theta_a', F, F'], as the MuJoCo plant's measurement-delay effect does).
     """
     dt = 1.0 / rate_hz
     ctrl = build_controller(controller, params, dt)
@@ -254,7 +258,8 @@ def sampled_map(
         ctrl.cfg[kernel.C_ADAPTIVE] = 0.0
         ctrl.cfg[kernel.C_A : kernel.C_A + 8] = ctrl.initial_estimates()
     extra = list(range(kernel.ST_SIZE, len(ctrl.state)))
-    n = N_Z + len(extra)
+    n_c = N_Z + len(extra)
+    n = n_c + (4 if measurement_delay else 0)
     ref = np.zeros(3)
     meas = np.zeros(7)
     J = np.zeros((n, n))
@@ -268,8 +273,8 @@ def sampled_map(
         ctrl.state[kernel.S_INIT] = 1.0
         for j, k in enumerate(extra):
             ctrl.state[k] = z[N_Z + j]
-        meas[0], meas[1] = x[0], x[2]
-        meas[2], meas[3] = kl * 2.0 * x[1], kl * 2.0 * x[3]
+        now = np.array([x[0], x[2], kl * 2.0 * x[1], kl * 2.0 * x[3]])
+        meas[:4] = z[n_c:] if measurement_delay else now
         u = ctrl.step(meas, ref)
         lumped_step(disc.Phi, disc.Gu, disc.Gz, disc.Gs, x, u, 0.0, 0.0)
         J[:4, i] = x
@@ -277,17 +282,27 @@ def sampled_map(
         J[5, i] = ctrl.state[kernel.S_THAD_DOT_PREV]
         for j, k in enumerate(extra):
             J[N_Z + j, i] = ctrl.state[k]
+        if measurement_delay:
+            J[n_c:, i] = now
     return J
 
 
-def sampled_eigenvalues(params: ParamSet, controller: ControllerSpec, rate_hz: float) -> np.ndarray:
+def sampled_eigenvalues(
+    params: ParamSet, controller: ControllerSpec, rate_hz: float, *, measurement_delay: bool = False
+) -> np.ndarray:
     """Returns the eigenvalues of :func:`sampled_map` (|z| < 1: stable)."""
-    return np.linalg.eigvals(sampled_map(params, controller, rate_hz))
+    return np.linalg.eigvals(
+        sampled_map(params, controller, rate_hz, measurement_delay=measurement_delay)
+    )
 
 
-def spectral_radius(params: ParamSet, controller: ControllerSpec, rate_hz: float) -> float:
+def spectral_radius(
+    params: ParamSet, controller: ControllerSpec, rate_hz: float, *, measurement_delay: bool = False
+) -> float:
     """Returns the spectral radius of the sampled closed loop (< 1: stable)."""
-    return float(np.max(np.abs(sampled_eigenvalues(params, controller, rate_hz))))
+    return float(np.max(np.abs(
+        sampled_eigenvalues(params, controller, rate_hz, measurement_delay=measurement_delay)
+    )))
 
 
 def is_stable(params: ParamSet, controller: ControllerSpec, rate_hz: float) -> bool:

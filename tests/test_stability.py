@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from analysis.gain_design import load_gainset
+from analysis.gain_design import GAINSETS, load_gainset
 from analysis.stability_report import minimum_rate_section
 from bws_mj import stability as st
+from bws_mj.cli import main
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
 from bws_mj.scenarios import Scenario
-from bws_mj.cli import main
 
 FD_SCALES = np.array([1e-3, 1e-6, 1e-3, 1e-6, 1e-3])
 
@@ -124,7 +124,7 @@ def test_unknown_controller_is_an_error(params):
 
 
 def test_gainset_files_are_plain_parameter_overrides():
-    for name in ("rate_1khz", "rate_2khz", "rate_5khz", "rate_1khz_paper_structure"):
+    for name in GAINSETS:
         gs = load_gainset(name)
         assert load_params(gs.path) == gs.params
 

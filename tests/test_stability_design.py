@@ -94,3 +94,53 @@ def test_a4_stability_floor_separates_stable_from_unstable(params):
         rho = np.max(np.abs(np.linalg.eigvals(st.sampled_map(params, "adaptive", 5e5, estimates=e))))
         assert (rho < 1.0) == stable
     assert 40.0 < f < 100.0
+
+
+class _DelayedLumped:
+    """Returns the lumped plant whose measurement is one control period old."""
+
+    name = "lumped-delayed"
+
+    def __init__(self, params, period_s):
+        from bws_mj.lumped import LumpedPlant
+
+        self.inner = LumpedPlant(params.device, period_s)
+        self.prev = None
+
+    def reset(self, zp0):
+        self.inner.reset(zp0)
+        self.prev = None
+
+    def measure(self, zp):
+        now = self.inner.measure(zp)
+        out = now if self.prev is None else self.prev
+        self.prev = now
+        return out
+
+    def advance(self, u, z0, z1):
+        self.inner.advance(u, z0, z1)
+
+    def extras(self):
+        return self.inner.extras()
+
+
+@pytest.mark.parametrize("name,stable", [("rate_2khz", False), ("rate_2khz_delay_robust", True)])
+def test_delay_map_predicts_the_delayed_simulation(name, stable):
+    from bws_mj import stability as st
+
+    gs = gd.load_gainset(name)
+    rho = st.spectral_radius(gs.params, gs.controller_spec(), gs.control_rate_hz, measurement_delay=True)
+    assert (rho < 1.0) == stable
+    dt = 1.0 / gs.control_rate_hz
+    ctrl = st.build_controller(gs.controller_spec(), gs.params, dt)
+    r = simulate(gs.params, Scenario("constant", "partial", 6.0), ctrl,
+                 plant=_DelayedLumped(gs.params, dt), control_rate_hz=gs.control_rate_hz, progress=False)
+    assert r.metrics["stable"] == stable
+    if stable:
+        assert r.metrics["max_force_error_N"] <= gd.MAX_ERROR_TARGET_N
+
+
+@pytest.mark.parametrize("name", ["rate_2khz_delay_robust", "rate_5khz_delay_robust"])
+def test_delay_robust_sets_meet_targets_with_and_without_delay(name):
+    ev = gd.evaluate(gd.load_gainset(name), sigmoid=False)
+    assert ev["meets_all"] and ev["meets_radius_with_delay"]

@@ -23,8 +23,8 @@ def add_parser(sub) -> None:
                    help="controller analysed (default %(default)s; adaptive: estimates frozen at a_hat(0))")
     p.add_argument("--params", type=Path, default=None, metavar="FILE", help="TOML parameter overrides")
     p.add_argument("--gainset", default=None, metavar="NAME",
-                   help="a shipped gain set (rate_1khz, rate_2khz, rate_5khz, rate_1khz_paper_structure): "
-                        "its gains, controller and rate (overrides --params/--controller)")
+                   help="a shipped gain set (see analysis.gain_design.GAINSETS): its gains and rate; "
+                        "force-integral sets are analysed with their Lambda_i")
     p.add_argument("--control-rate", type=positive_float, default=None, metavar="HZ",
                    help="control rate [Hz]; default: the project's stable rate for the gains")
     p.add_argument("--lyapunov-duration", type=float, default=1.0, metavar="S",
@@ -32,6 +32,8 @@ def add_parser(sub) -> None:
     p.add_argument("--gainsets", action="store_true", help="also evaluate every shipped gain set")
     p.add_argument("--adaptive-safety", action="store_true",
                    help="also run the a_hat_4 projection and initial-estimate studies (~1 min)")
+    p.add_argument("--mujoco", action="store_true",
+                   help="also run every gain set on the MuJoCo plant with each richer effect (~1 min)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG files")
     p.add_argument("--json", action="store_true", help="print the JSON report to stdout")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
@@ -48,20 +50,18 @@ def run(args: argparse.Namespace) -> int:
     params = load_params(args.params)
     controller = args.controller
     rate = args.control_rate
+    spec = None
     if args.gainset is not None:
         from analysis.gain_design import load_gainset
 
         gs = load_gainset(args.gainset)
         params = gs.params if args.params is None else params.replace(gs.overrides)
-        if gs.controller == "force-integral" and gs.lambda_i_per_s2 > 0:
-            raise ScenarioError(
-                "the force-integral gain set needs ControllerGains.lambda_i_per_s2 to be analysed "
-                "here; use --gainsets for its figures"
-            ) if not hasattr(params.gains, "lambda_i_per_s2") else None
         controller = gs.controller
+        spec = gs.controller_spec()
         rate = rate or gs.control_rate_hz
-    rep = build(params, controller, rate, args.out, lyapunov_duration_s=args.lyapunov_duration,
-                gainsets=args.gainsets, adaptive_safety=args.adaptive_safety, plots=not args.no_plots)
+    rep = build(params, controller, rate, args.out, spec=spec,
+                lyapunov_duration_s=args.lyapunov_duration, gainsets=args.gainsets,
+                adaptive_safety=args.adaptive_safety, mujoco=args.mujoco, plots=not args.no_plots)
     if args.json:
         from bws_mj.results import _clean
 
