@@ -8,6 +8,9 @@
    rate (target <= 20 s), and with the 2 kHz gain set (bws_mj/gainsets/rate_2khz.toml) at
    2 kHz (target <= 2 s).
 
+Each figure is given by wall time and by process CPU time: on a shared machine the CPU
+time is the better estimate of what an unloaded core does (the targets are wall time).
+
 Usage: .venv/bin/python benchmarks/bench_mujoco.py [--repeats 3] [--long-repeats 1] [--quick]
 """
 
@@ -28,31 +31,38 @@ from bws_mj.scenarios import Scenario
 from bws_mj.stability import default_control_rate_hz, minimum_stable_rate_hz
 
 
-def closed_loop_rate(params: ParamSet, rate_hz: float, n: int, screw: str) -> float:
-    """Returns closed-loop control steps per second (one physics step per control step)."""
+def closed_loop_rate(params: ParamSet, rate_hz: float, n: int, screw: str) -> tuple[float, float]:
+    """Returns closed-loop control steps per second (one physics step per control step),
+    by wall time and by process CPU time."""
     sc = Scenario("constant", "full", n / rate_hz)
+    c0 = time.process_time()
     res = simulate(params, sc, "model-based", plant="mujoco", control_rate_hz=rate_hz,
                    progress=False, plant_options={"screw": screw})
+    cpu = time.process_time() - c0
     assert res.metrics["ended"] == "completed", res.metrics
-    return res.metrics["control_steps"] / res.metrics["wall_time_s"]
+    steps = res.metrics["control_steps"]
+    return steps / res.metrics["wall_time_s"], steps / cpu
 
 
-def raw_rate(params: ParamSet, rate_hz: float, n: int, screw: str) -> float:
-    """Returns raw mj_step steps per second of the plant's own model, constant torque."""
+def raw_rate(params: ParamSet, rate_hz: float, n: int, screw: str) -> tuple[float, float]:
+    """Returns raw mj_step steps per second of the plant's own model under a constant
+    torque (no controller, no callback), by wall time and by process CPU time."""
     plant = MujocoPlant(params, 1.0 / rate_hz, screw=screw)
     plant.reset(np.zeros(3))
     plant.data.ctrl[plant.model.actuator("servo").id] = 0.5
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     mujoco.mj_step(plant.model, plant.data, nstep=n)
-    return n / (time.perf_counter() - t0)
+    return n / (time.perf_counter() - t0), n / (time.process_time() - c0)
 
 
 def scenario_wall_s(params: ParamSet, rate_hz: float, screw: str, compensation: str,
                     controller: str = "model-based", duration_s: float = 20.0) -> tuple[float, dict]:
-    """Returns (wall time [s], metrics) of one run of the scenario on the MuJoCo plant."""
+    """Returns (wall time [s], metrics with "cpu_time_s") of one run on the MuJoCo plant."""
     sc = Scenario("constant", compensation, duration_s)
+    c0 = time.process_time()
     res = simulate(params, sc, controller, plant="mujoco", control_rate_hz=rate_hz,
                    progress=False, plant_options={"screw": screw})
+    res.metrics["cpu_time_s"] = time.process_time() - c0
     return res.metrics["wall_time_s"], res.metrics
 
 
@@ -77,33 +87,39 @@ def main(argv: list[str] | None = None) -> int:
         for _ in range(args.repeats):
             cl.append(closed_loop_rate(params, rate, args.steps, screw))
             raw.append(raw_rate(params, rate, args.steps, screw))
-        c, r = statistics.median(cl), statistics.median(raw)
-        print(f"[{screw:8s}] closed loop {c / 1e3:7.1f} k steps/s | raw mj_step {r / 1e3:7.1f} k steps/s"
-              f" | ratio {c / r:.2f} (target >= 0.5) | median of {args.repeats} x {args.steps} steps"
-              f" | closed-loop runs {', '.join(f'{x / 1e3:.0f}k' for x in cl)}")
+        for i, clock in enumerate(("wall", "cpu ")):
+            c = statistics.median(x[i] for x in cl)
+            r = statistics.median(x[i] for x in raw)
+            print(f"[{screw:8s}] {clock}: closed loop {c / 1e3:7.1f} k steps/s | raw mj_step "
+                  f"{r / 1e3:7.1f} k steps/s | ratio {c / r:.2f} (target >= 0.5) | median of "
+                  f"{args.repeats} x {args.steps} steps | closed-loop runs "
+                  f"{', '.join(f'{x[i] / 1e3:.0f}k' for x in cl)}")
 
     gains = load_params(str(resources.files("bws_mj") / "gainsets" / "rate_2khz.toml"))
     slow_rate = 2000.0
     print(f"2 kHz gain set: min stable {minimum_stable_rate_hz(gains, 'model-based'):.0f} Hz, run at "
           f"{slow_rate:.0f} Hz")
     for screw in screws:
-        walls = []
+        walls, cpus = [], []
         for _ in range(args.repeats):
             w, m = scenario_wall_s(gains, slow_rate, screw, "partial")
             walls.append(w)
-        print(f"[{screw:8s}] 20 s scenario, 2 kHz gains at 2 kHz: wall {statistics.median(walls):.3f} s "
-              f"(target <= 2 s), median of {args.repeats}; ended {m['ended']}, "
+            cpus.append(m["cpu_time_s"])
+        print(f"[{screw:8s}] 20 s scenario, 2 kHz gains at 2 kHz ({MujocoPlant(gains, 1 / slow_rate).substeps}"
+              f" substeps): wall {statistics.median(walls):.3f} s (target <= 2 s), cpu "
+              f"{statistics.median(cpus):.3f} s, median of {args.repeats}; ended {m['ended']}, "
               f"max |F error| {m['max_force_error_N']:.2f} N")
     if not args.quick:
         for screw in screws:
-            walls = []
+            walls, cpus = [], []
             for _ in range(args.long_repeats):
                 w, m = scenario_wall_s(params, rate, screw, "full")
                 walls.append(w)
+                cpus.append(m["cpu_time_s"])
             print(f"[{screw:8s}] 20 s scenario, Table 1 gains at {rate:.0f} Hz: wall "
-                  f"{statistics.median(walls):.1f} s (target <= 20 s), median of {args.long_repeats}"
-                  f" ({', '.join(f'{x:.1f}' for x in walls)}); ended {m['ended']}, "
-                  f"max |F error| {m['max_force_error_N']:.3f} N")
+                  f"{statistics.median(walls):.1f} s (target <= 20 s), cpu {statistics.median(cpus):.1f} s,"
+                  f" median of {args.long_repeats} (wall {', '.join(f'{x:.1f}' for x in walls)});"
+                  f" ended {m['ended']}, max |F error| {m['max_force_error_N']:.3f} N")
     return 0
 
 

@@ -211,8 +211,12 @@ def plant_extras(pcfg, qpos, mocap_pos, extra):  # pragma: no cover - compiled
     extra[2] = qpos[int(pcfg[I_QXW])]
 
 
+#: Scratch floats of the callback (no allocation per step): zp, ref, meas, m4, extra, zp1.
+SCRATCH_SIZE = 23
+
+
 @numba.njit(cache=True)
-def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run,
+def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run, scratch,
                   qpos, qvel, ctrl, ten_length, ten_velocity, mocap_pos):  # pragma: no cover
     """Runs one physics step's share of the closed loop (called from the MuJoCo callback).
 
@@ -226,14 +230,14 @@ def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run,
     j = int(pstate[S_J])
     dt = run[R_DT]
     k = int(pstate[S_K])
-    zp = np.empty(3)
+    zp = scratch[0:3]
     if j == 0:
         t = k * dt
-        ref = np.empty(3)
-        meas = np.empty(7)
-        m4 = np.empty(4)
-        extra = np.empty(3)
-        zp1 = np.empty(3)
+        ref = scratch[3:6]
+        meas = scratch[6:13]
+        m4 = scratch[13:17]
+        extra = scratch[17:20]
+        zp1 = scratch[20:23]
         torso(t, sv, zp)
         reference(t, sv, ref)
         plant_measure(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zp, k, m4)
@@ -302,9 +306,9 @@ def _i64_ptr(typingctx, addr):  # pragma: no cover - compiled
 
 
 # Context: (address, length) of each array the callback reaches; the log has rows, cols.
-(X_CFG, X_CST, X_COUT, X_SV, X_LOG, X_ACC, X_PCFG, X_PST, X_RUN,
- X_QPOS, X_QVEL, X_CTRL, X_TL, X_TV, X_MOCAP) = range(0, 45, 3)
-CTX_SIZE = 45
+(X_CFG, X_CST, X_COUT, X_SV, X_LOG, X_ACC, X_PCFG, X_PST, X_RUN, X_SCR,
+ X_QPOS, X_QVEL, X_CTRL, X_TL, X_TV, X_MOCAP) = range(0, 48, 3)
+CTX_SIZE = 48
 #: Lives for the whole process: its address is compiled into the callback.
 _CTX = np.zeros(CTX_SIZE, dtype=np.int64)
 _CTX_ADDR = int(_CTX.ctypes.data)
@@ -331,13 +335,15 @@ def _compiled_callback() -> Any:
         pcfg = numba.carray(_f64_ptr(c[X_PCFG]), (c[X_PCFG + 1],))
         pst = numba.carray(_f64_ptr(c[X_PST]), (c[X_PST + 1],))
         run = numba.carray(_f64_ptr(c[X_RUN]), (c[X_RUN + 1],))
+        scr = numba.carray(_f64_ptr(c[X_SCR]), (c[X_SCR + 1],))
         qpos = numba.carray(_f64_ptr(c[X_QPOS]), (c[X_QPOS + 1],))
         qvel = numba.carray(_f64_ptr(c[X_QVEL]), (c[X_QVEL + 1],))
         ctrl = numba.carray(_f64_ptr(c[X_CTRL]), (c[X_CTRL + 1],))
         tl = numba.carray(_f64_ptr(c[X_TL]), (c[X_TL + 1],))
         tv = numba.carray(_f64_ptr(c[X_TV]), (c[X_TV + 1],))
         mocap = numba.carray(_f64_ptr(c[X_MOCAP]), (c[X_MOCAP + 1],))
-        callback_body(cfg, cst, cout, sv, log, acc, pcfg, pst, run, qpos, qvel, ctrl, tl, tv, mocap)
+        callback_body(cfg, cst, cout, sv, log, acc, pcfg, pst, run, scr, qpos, qvel, ctrl, tl, tv,
+                      mocap)
 
     _CALLBACK = _cb
     return _cb
@@ -424,10 +430,13 @@ class MujocoPlant:
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         # A diverging run must stay diverged (the loop detects it), not be reset to qpos0.
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+        # One equality row: island discovery costs ~10 % of a step and splits nothing.
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(m)
         self.pcfg = self._make_pcfg(eff)
         self.pstate = np.zeros(PST_SIZE)
         self._run = np.zeros(RUN_SIZE)
+        self._scratch = np.zeros(SCRATCH_SIZE)
         self._zp = np.zeros(3)
         self._k = 0
         self._measured = False
@@ -573,6 +582,7 @@ class MujocoPlant:
         run[R_DT], run[R_WIN0], run[R_WIN1], run[R_LOG_EVERY] = dt, win0, win1, log_every
         arrays = [(X_CFG, ctrl.cfg), (X_CST, ctrl.state), (X_COUT, ctrl.out), (X_SV, sv),
                   (X_LOG, log), (X_ACC, acc), (X_PCFG, pc), (X_PST, ps), (X_RUN, run),
+                  (X_SCR, self._scratch),
                   (X_QPOS, d.qpos), (X_QVEL, d.qvel), (X_CTRL, d.ctrl), (X_TL, d.ten_length),
                   (X_TV, d.ten_velocity), (X_MOCAP, d.mocap_pos.reshape(-1))]
         cb = _compiled_callback()
