@@ -490,6 +490,8 @@ class RunLogger:
     def finish(self, result: Any) -> None:
         """Writes the run's metrics (``result.metrics``, incl. "ended") on /bws/metrics."""
         self._require_open()
+        if self.ended is not None:
+            raise McapError(f"the run in {str(self.path)!r} already ended ({self.ended})")
         metrics = dict(getattr(result, "metrics", result))
         self._write_end(metrics)
 

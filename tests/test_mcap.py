@@ -458,3 +458,30 @@ def test_everything_on_disk_while_open_is_recoverable(tmp_path, monkeypatch):
     assert info.channel(M.TOPIC_VIDEO).message_count == 3
     frames = [m for _, m in _messages(snap, M.TOPIC_VIDEO, recover=True)]
     assert [base64.b64decode(f["data"]) for f in frames] == [b"frame0", b"frame1", b"frame2"]
+
+
+def test_export_of_an_mcap_without_bws_series_is_a_clear_error(tmp_path, capsys):
+    from mcap.writer import Writer
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("foxglove.CompressedVideo", "jsonschema",
+                                json.dumps(M.COMPRESSED_VIDEO_SCHEMA).encode())
+        cid = w.register_channel("/camera", "json", sid)
+        w.add_message(cid, 0, b'{"format":"h264"}', 0)
+        w.finish()
+    assert cli.main(["export", str(path), "--csv", str(tmp_path / "csv")]) == 2
+    assert "holds no bws time series" in capsys.readouterr().err
+    assert cli.main(["inspect", str(path)]) == 0  # any MCAP file can be inspected
+    assert "foxglove.CompressedVideo" in capsys.readouterr().out
+
+
+def test_finish_twice_is_refused(tmp_path):
+    with M.RunLogger(tmp_path / "f.mcap", params=PARAMS, scenario=SHORT, controller="model-based",
+                     plant="lumped", argv=[]) as logger:
+        logger.finish({"ended": "completed", "simulated_s": 0.0})
+        with pytest.raises(McapError, match="already ended"):
+            logger.finish({"ended": "completed", "simulated_s": 0.0})
+    assert M.read_info(tmp_path / "f.mcap").channel(M.TOPIC_METRICS).message_count == 1
