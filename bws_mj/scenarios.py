@@ -42,6 +42,8 @@ class Scenario:
     reference: str = "constant"
     compensation: str = "full"
     duration_s: float = 20.0
+    #: Overrides the start of the evaluation window [s] (short studies); None: the default.
+    window_start_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.reference not in REFERENCES:
@@ -55,6 +57,9 @@ class Scenario:
         d = self.duration_s
         if not isinstance(d, (int, float)) or not math.isfinite(d) or d <= 0:
             raise ScenarioError(f"duration must be a finite number of seconds > 0, got {d!r}")
+        w = self.window_start_s
+        if w is not None and not (isinstance(w, (int, float)) and math.isfinite(w) and 0 <= w < d):
+            raise ScenarioError(f"window start must be in [0, duration) s, got {w!r}")
 
     def vector(self, params: ParamSet) -> np.ndarray:
         """Returns the scenario packed for compiled code, shape (SV_SIZE,)."""
@@ -78,6 +83,8 @@ class Scenario:
         Constant reference: t >= 5 s. Sigmoid: from the end of tightening (the sigmoid at
         99 % of Fd) to the start of release (the release sigmoid at 1 %).
         """
+        if self.window_start_s is not None:
+            return float(self.window_start_s), float(self.duration_s)
         if self.reference == "constant":
             return 5.0, float(self.duration_s)
         ref = params.reference
