@@ -43,10 +43,22 @@ def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, 
         simulate(params, scenario, controller, log_rate_hz=log_rate_hz, progress=False)
 
     def logged() -> None:
-        with RunLogger(path, params=params, scenario=scenario, controller=controller,
-                       plant="lumped", argv=sys.argv) as logger:
-            r = simulate(params, scenario, controller, log_rate_hz=log_rate_hz, progress=False,
-                         on_rows=logger.on_rows)
+        with RunLogger(
+            path,
+            params=params,
+            scenario=scenario,
+            controller=controller,
+            plant="lumped",
+            argv=sys.argv,
+        ) as logger:
+            r = simulate(
+                params,
+                scenario,
+                controller,
+                log_rate_hz=log_rate_hz,
+                progress=False,
+                on_rows=logger.on_rows,
+            )
             logger.finish(r)
 
     p_wall, p_cpu, l_wall, l_cpu = [], [], [], []
@@ -85,21 +97,36 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=20.0, metavar="S")
     ap.add_argument("--log-rate", type=float, default=1000.0, metavar="HZ")
     ap.add_argument("--controller", choices=CONTROLLERS + ("both",), default="both")
-    ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="also write results here")
+    ap.add_argument(
+        "--json", type=Path, default=None, metavar="FILE", help="also write results here"
+    )
     args = ap.parse_args(argv)
     ctrls = CONTROLLERS if args.controller == "both" else (args.controller,)
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for c in ctrls:
-            results.append(bench(c, runs=args.runs, duration_s=args.duration,
-                                 log_rate_hz=args.log_rate, out=Path(tmp)))
-    print(f"{args.duration:g} s scenario logged at {args.log_rate:g} Hz, median of {args.runs} runs each")
-    print(f"{'controller':12s} {'plain s':>8s} {'logged s':>9s} {'overhead':>9s} "
-          f"{'plain cpu':>10s} {'logged cpu':>11s} {'overhead':>9s} {'MB':>6s} {'kB/sim s':>9s}")
+            results.append(
+                bench(
+                    c,
+                    runs=args.runs,
+                    duration_s=args.duration,
+                    log_rate_hz=args.log_rate,
+                    out=Path(tmp),
+                )
+            )
+    print(
+        f"{args.duration:g} s scenario logged at {args.log_rate:g} Hz, median of {args.runs} runs each"
+    )
+    print(
+        f"{'controller':12s} {'plain s':>8s} {'logged s':>9s} {'overhead':>9s} "
+        f"{'plain cpu':>10s} {'logged cpu':>11s} {'overhead':>9s} {'MB':>6s} {'kB/sim s':>9s}"
+    )
     for r in results:
-        print(f"{r['controller']:12s} {r['plain_wall_s']:8.3f} {r['logged_wall_s']:9.3f} "
-              f"{r['overhead_wall_pct']:8.1f}% {r['plain_cpu_s']:10.3f} {r['logged_cpu_s']:11.3f} "
-              f"{r['overhead_cpu_pct']:8.1f}% {r['file_bytes'] / 1e6:6.2f} {r['bytes_per_sim_s'] / 1e3:9.1f}")
+        print(
+            f"{r['controller']:12s} {r['plain_wall_s']:8.3f} {r['logged_wall_s']:9.3f} "
+            f"{r['overhead_wall_pct']:8.1f}% {r['plain_cpu_s']:10.3f} {r['logged_cpu_s']:11.3f} "
+            f"{r['overhead_cpu_pct']:8.1f}% {r['file_bytes'] / 1e6:6.2f} {r['bytes_per_sim_s'] / 1e3:9.1f}"
+        )
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     return 0

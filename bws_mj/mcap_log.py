@@ -13,9 +13,9 @@ topic               schema             fields
 ==================  =================  =======================================================
 /bws/state          bws.State          rope force F and F' (Eq. 1), motor angle and velocity
                                        theta_a, theta_a', torso z, trolley 1 and 2 positions
-/bws/reference      bws.Reference      F_d, theta_ad, theta_ad' (A1)-(A3), prescribed z (101)
-/bws/control        bws.Control        torque and its PD and compensation parts (A4)/(A9)
-/bws/errors         bws.TrackingError  F - F_d, s_a, s_p (A5)-(A6)
+/bws/reference      bws.Reference      F_d (100)/(102), theta_ad, theta_ad' (A7)/(A9), z (101)
+/bws/control        bws.Control        torque, its PD (A6) and compensation (A8)/(A10) parts
+/bws/errors         bws.TrackingError  F - F_d, s_a (A1)/(A3), s_p (A2)/(A4)
 /bws/estimates      bws.Estimates      a_hat_1..a_hat_8 (A11); adaptive controller only
 /bws/metrics        bws.Metrics        one message at the end: the run's metrics, "ended"
 /bws/video          foxglove.CompressedVideo   frames of ``bws render`` (on request)
@@ -27,11 +27,13 @@ logged columns), ``bws.parameters`` (every parameter, ``section.field`` -> JSON 
 ``bws.scenario``, ``bws.plant_options`` and, at the end, ``bws.end`` (how the run ended).
 
 Nothing is lost on a stop: each batch of rows from ``simulate`` (0.25 s of simulated time)
-is closed as its own chunk(s) and flushed to the operating system, with SIGINT and SIGTERM
-held off (their Python handlers deferred) while a batch is written. SIGINT/SIGTERM (turned into a clean "interrupted" end
-by ``loop.simulate``) and divergence give a complete file whose summary says how the run
-ended. After SIGKILL the file has no summary or footer, but every chunk written before the
-kill is complete and :func:`read_mcap` with ``recover=True`` reads it back.
+is closed as its own chunk(s) and flushed to the operating system, with the Python handlers
+of SIGINT and SIGTERM deferred while a batch is written. SIGINT/SIGTERM (turned into a
+clean "interrupted" end by ``loop.simulate``) and divergence give a complete file whose
+``bws.end`` record and metrics say how the run ended. After SIGKILL the file has no
+summary or footer, but every chunk written before the kill is complete, and
+:func:`read_info` / :func:`read_timeseries` with ``recover=True`` read it back (video
+frames and transforms wait at most ``FLUSH_INTERVAL_S`` of wall time in an open chunk).
 """
 
 from __future__ import annotations
@@ -48,12 +50,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections import Counter
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Iterator, Mapping, Sequence
+from typing import Any, Self
 
 import numpy as np
 
@@ -97,15 +99,15 @@ _FIELD_DOC = {
     "trolley1_x_m": "trolley 1 position x_1 = r theta_a [m]",
     "trolley2_x_m": "trolley 2 position x_w [m]",
     "force_ref_N": "set rope force F_d [N] (Eq. 100 or 102)",
-    "motor_angle_ref_rad": "virtual set motor angle theta_ad [rad] (A1)-(A3)",
-    "motor_velocity_ref_rad_per_s": "virtual set motor velocity theta_ad' [rad/s]",
+    "motor_angle_ref_rad": "virtual set motor angle theta_ad [rad] (integral of A7/A9)",
+    "motor_velocity_ref_rad_per_s": "virtual set motor velocity theta_ad' [rad/s] (A7)/(A9)",
     "torso_z_ref_m": "prescribed torso motion z_p [m] (Eq. 101)",
     "torque_Nm": "motor torque u [N m], held for one control period",
-    "torque_pd_Nm": "PD part of the torque [N m] (A4)/(A9)",
-    "torque_comp_Nm": "compensation (model) part of the torque [N m] (A4)/(A9)",
+    "torque_pd_Nm": "PD part of the torque K_Da s_a [N m] (A6)",
+    "torque_comp_Nm": "compensation (model) part of the torque [N m] (A8)/(A10)",
     "force_error_N": "force tracking error F_l - F_d [N]",
-    "s_a_rad_per_s": "sliding variable s_a [rad/s] (A5)",
-    "s_p_N_per_s": "sliding variable s_p [N/s] (A6)",
+    "s_a_rad_per_s": "sliding variable s_a of the active part [rad/s] (A1)/(A3)",
+    "s_p_N_per_s": "sliding variable s_p of the passive part [N/s] (A2)/(A4)",
 }
 for _i in range(1, 9):
     _FIELD_DOC[f"a_hat_{_i}"] = f"adaptive estimate a_hat_{_i} of a_{_i} (Eq. 33, A11)"
@@ -136,18 +138,44 @@ class SeriesChannel:
 
 
 SERIES_CHANNELS: tuple[SeriesChannel, ...] = (
-    SeriesChannel(TOPIC_STATE, "bws.State", "Measured state of the device",
-                  ("force_N", "force_rate_N_per_s", "motor_angle_rad", "motor_velocity_rad_per_s",
-                   "torso_z_m", "trolley1_x_m", "trolley2_x_m")),
-    SeriesChannel(TOPIC_REFERENCE, "bws.Reference", "References of the controller",
-                  ("force_ref_N", "motor_angle_ref_rad", "motor_velocity_ref_rad_per_s",
-                   "torso_z_ref_m")),
-    SeriesChannel(TOPIC_CONTROL, "bws.Control", "Control torque and its parts",
-                  ("torque_Nm", "torque_pd_Nm", "torque_comp_Nm")),
-    SeriesChannel(TOPIC_ERRORS, "bws.TrackingError", "Tracking errors",
-                  ("force_error_N", "s_a_rad_per_s", "s_p_N_per_s")),
-    SeriesChannel(TOPIC_ESTIMATES, "bws.Estimates", "Adaptive parameter estimates a_hat (A11)",
-                  tuple(f"a_hat_{i}" for i in range(1, 9))),
+    SeriesChannel(
+        TOPIC_STATE,
+        "bws.State",
+        "Measured state of the device",
+        (
+            "force_N",
+            "force_rate_N_per_s",
+            "motor_angle_rad",
+            "motor_velocity_rad_per_s",
+            "torso_z_m",
+            "trolley1_x_m",
+            "trolley2_x_m",
+        ),
+    ),
+    SeriesChannel(
+        TOPIC_REFERENCE,
+        "bws.Reference",
+        "References of the controller",
+        ("force_ref_N", "motor_angle_ref_rad", "motor_velocity_ref_rad_per_s", "torso_z_ref_m"),
+    ),
+    SeriesChannel(
+        TOPIC_CONTROL,
+        "bws.Control",
+        "Control torque and its parts",
+        ("torque_Nm", "torque_pd_Nm", "torque_comp_Nm"),
+    ),
+    SeriesChannel(
+        TOPIC_ERRORS,
+        "bws.TrackingError",
+        "Tracking errors",
+        ("force_error_N", "s_a_rad_per_s", "s_p_N_per_s"),
+    ),
+    SeriesChannel(
+        TOPIC_ESTIMATES,
+        "bws.Estimates",
+        "Adaptive parameter estimates a_hat (A11)",
+        tuple(f"a_hat_{i}" for i in range(1, 9)),
+    ),
 )
 SERIES_TOPICS = tuple(c.topic for c in SERIES_CHANNELS)
 
@@ -175,16 +203,25 @@ COMPRESSED_VIDEO_SCHEMA: dict[str, Any] = {
     "properties": {
         "timestamp": dict(_TIME_SCHEMA, description="Timestamp of video frame"),
         "frame_id": {"type": "string", "description": "Frame of reference for the video"},
-        "data": {"type": "string", "contentEncoding": "base64",
-                 "description": "Compressed video frame data (H.264: Annex B, one frame, no B-frames)"},
+        "data": {
+            "type": "string",
+            "contentEncoding": "base64",
+            "description": "Compressed video frame data (H.264: Annex B, one frame, no B-frames)",
+        },
         "format": {"type": "string", "description": "Video format: h264, h265, vp9 or av1"},
     },
 }
 
-_VECTOR3 = {"title": "foxglove.Vector3", "type": "object",
-            "properties": {k: {"type": "number"} for k in ("x", "y", "z")}}
-_QUATERNION = {"title": "foxglove.Quaternion", "type": "object",
-               "properties": {k: {"type": "number"} for k in ("x", "y", "z", "w")}}
+_VECTOR3 = {
+    "title": "foxglove.Vector3",
+    "type": "object",
+    "properties": {k: {"type": "number"} for k in ("x", "y", "z")},
+}
+_QUATERNION = {
+    "title": "foxglove.Quaternion",
+    "type": "object",
+    "properties": {k: {"type": "number"} for k in ("x", "y", "z", "w")},
+}
 
 #: foxglove.FrameTransforms (field names as the official JSON schema has them).
 FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
@@ -201,10 +238,17 @@ FRAME_TRANSFORMS_SCHEMA: dict[str, Any] = {
                 "type": "object",
                 "properties": {
                     "timestamp": dict(_TIME_SCHEMA, description="Timestamp of transform"),
-                    "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
+                    "parent_frame_id": {
+                        "type": "string",
+                        "description": "Name of the parent frame",
+                    },
                     "child_frame_id": {"type": "string", "description": "Name of the child frame"},
-                    "translation": dict(_VECTOR3, description="Translation component of the transform"),
-                    "rotation": dict(_QUATERNION, description="Rotation component of the transform"),
+                    "translation": dict(
+                        _VECTOR3, description="Translation component of the transform"
+                    ),
+                    "rotation": dict(
+                        _QUATERNION, description="Rotation component of the transform"
+                    ),
                 },
             },
         }
@@ -229,7 +273,7 @@ def time_ns(t_s: float) -> int:
     """Returns simulated time t_s [s] as integer nanoseconds (MCAP log_time)."""
     if not math.isfinite(t_s) or t_s < 0:
         raise ValueError(f"log time must be a finite number of seconds >= 0, got {t_s!r}")
-    return int(round(t_s * 1e9))
+    return round(t_s * 1e9)
 
 
 def _stamp(ns: int) -> dict[str, int]:
@@ -261,15 +305,24 @@ def git_commit() -> str:
     try:
         here = Path(__file__).resolve().parent
         out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5,
+            ["git", "rev-parse", "HEAD"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
         )
         commit = out.stdout.strip()
         if out.returncode != 0 or not commit:
             return "unknown"
         dirty = subprocess.run(
             # --no-optional-locks: never take .git/index.lock from under a concurrent commit
-            ["git", "--no-optional-locks", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-            capture_output=True, text=True, timeout=5,
+            ["git", "--no-optional-locks", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
         )
         if dirty.returncode == 0 and dirty.stdout.strip():
             commit += "-dirty"
@@ -280,7 +333,7 @@ def git_commit() -> str:
 
 def _now_utc() -> str:
     """Returns the wall-clock time now, ISO 8601 UTC to the second (metadata only)."""
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 @contextmanager
@@ -358,7 +411,7 @@ class RunLogger:
         self._flushed_at = time.monotonic()
 
     # -- opening and closing ----------------------------------------------------------
-    def __enter__(self) -> "RunLogger":
+    def __enter__(self) -> Self:
         self.open()
         return self
 
@@ -379,13 +432,19 @@ class RunLogger:
         from mcap.writer import CompressionType, IndexType, Writer
 
         try:
-            self._fh = open(self.path, "wb")
+            self._fh = open(self.path, "wb")  # noqa: SIM115 - open until close()
         except OSError as exc:
             raise McapError(f"cannot write MCAP file {str(self.path)!r}: {exc.strerror}") from None
         self._writer = Writer(
-            self._fh, chunk_size=self.chunk_size_bytes, compression=CompressionType.ZSTD,
-            index_types=IndexType.ALL, use_chunking=True, use_statistics=True,
-            use_summary_offsets=True, repeat_channels=True, repeat_schemas=True,
+            self._fh,
+            chunk_size=self.chunk_size_bytes,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL,
+            use_chunking=True,
+            use_statistics=True,
+            use_summary_offsets=True,
+            repeat_channels=True,
+            repeat_schemas=True,
         )
         self._writer.start(profile="", library=f"bws-mj/{__version__} {_mcap_library()}")
         log_cols = _log_columns()
@@ -447,14 +506,15 @@ class RunLogger:
                 _add_messages_bulk(self._writer, batch, self.chunk_size_bytes)
             else:
                 add = self._writer.add_message
-                for cid, n, seq, data in zip(batch.cids.tolist(), batch.ns.tolist(),
-                                             batch.seqs.tolist(), batch.datas):
+                for cid, n, seq, data in zip(
+                    batch.cids.tolist(), batch.ns.tolist(), batch.seqs.tolist(), batch.datas
+                ):
                     add(cid, n, data, n, seq)
             self.rows_logged += rows.shape[0]
             self.last_t_s = float(t[-1])
             self._flush()
 
-    def _messages(self, rows: np.ndarray) -> "_Batch":
+    def _messages(self, rows: np.ndarray) -> _Batch:
         """Returns the messages of the rows: channel, log time [ns], sequence, JSON; row-major.
 
         Row-major order means every complete chunk holds whole rows of every channel (up
@@ -467,18 +527,23 @@ class RunLogger:
         k = len(cids)
         batch_ns = np.repeat(ns_arr, k)
         batch_cids = np.tile(np.array(cids, dtype=np.int64), n_rows)
-        batch_seqs = np.repeat(np.arange(self.rows_logged, self.rows_logged + n_rows, dtype=np.int64), k)
+        batch_seqs = np.repeat(
+            np.arange(self.rows_logged, self.rows_logged + n_rows, dtype=np.int64), k
+        )
         if np.all(np.isfinite(rows[:, self._used])):
             # One %-format for the whole batch: the cost is float repr, not Python overhead.
             aug = np.empty((n_rows, 1 + rows.shape[1]), dtype=object)
-            aug[:, 0] = ['{"sec":%d,"nsec":%d}' % divmod(n, 1_000_000_000) for n in ns]
+            aug[:, 0] = ['{"sec":%d,"nsec":%d}' % divmod(n, 1_000_000_000) for n in ns]  # noqa: UP031
             aug[:, 1:] = rows  # Python floats
             tmpl = self._batch_tmpl.get(n_rows)
             if tmpl is None:
                 tmpl = self._batch_tmpl[n_rows] = self._row_tmpl * n_rows
             datas = (tmpl % tuple(aug[:, self._order].ravel().tolist())).encode().split(b"\n")[:-1]
         else:  # JSON has no NaN or Infinity: those become null
-            vals = [[repr(v) if math.isfinite(v) else "null" for v in r] for r in rows[:, self._used].tolist()]
+            vals = [
+                [repr(v) if math.isfinite(v) else "null" for v in r]
+                for r in rows[:, self._used].tolist()
+            ]
             datas = [
                 (tmpl_s % ((n // 1_000_000_000, n % 1_000_000_000) + get(v))).encode()
                 for n, v in zip(ns, vals)
@@ -504,27 +569,35 @@ class RunLogger:
         msg = {"timestamp": _stamp(ns), **metrics}
         with _signals_held():
             self._writer.add_message(self._channels[TOPIC_METRICS], ns, _dumps(msg), ns, 0)
-            self._writer.add_metadata("bws.end", {
-                "ended": str(metrics.get("ended", "unknown")),
-                "message": str(metrics.get("message", "")),
-                "simulated_s": repr(float(t_end)),
-                "rows_logged": str(self.rows_logged),
-                "metrics_json": _dumps(metrics).decode(),
-            })
+            self._writer.add_metadata(
+                "bws.end",
+                {
+                    "ended": str(metrics.get("ended", "unknown")),
+                    "message": str(metrics.get("message", "")),
+                    "simulated_s": repr(float(t_end)),
+                    "rows_logged": str(self.rows_logged),
+                    "metrics_json": _dumps(metrics).decode(),
+                },
+            )
             self._flush()
         self.ended = str(metrics.get("ended", "unknown"))
 
     # -- other channels for bws render ----------------------------------------------------
-    def log_video_frame(self, t_s: float, data: bytes, *, frame_id: str = "camera",
-                        format: str = "h264") -> None:
+    def log_video_frame(
+        self, t_s: float, data: bytes, *, frame_id: str = "camera", format: str = "h264"
+    ) -> None:
         """Writes one compressed video frame (foxglove.CompressedVideo) on /bws/video.
 
         ``data``: one frame of Annex-B H.264 (no B-frames; key frames carry SPS/PPS).
         """
         self._require_open()
         ns = time_ns(float(t_s))
-        msg = {"timestamp": _stamp(ns), "frame_id": str(frame_id),
-               "data": base64.b64encode(bytes(data)).decode("ascii"), "format": str(format)}
+        msg = {
+            "timestamp": _stamp(ns),
+            "frame_id": str(frame_id),
+            "data": base64.b64encode(bytes(data)).decode("ascii"),
+            "format": str(format),
+        }
         cid = self._channel(TOPIC_VIDEO, COMPRESSED_VIDEO_SCHEMA)
         with _signals_held():
             self._writer.add_message(cid, ns, _dumps(msg), ns, self._next_seq(cid))
@@ -568,7 +641,9 @@ class RunLogger:
     # -- internals ----------------------------------------------------------------------
     def _require_open(self) -> None:
         if self._writer is None:
-            raise McapError(f"MCAP file {str(self.path)!r} is not open (use RunLogger as a context manager)")
+            raise McapError(
+                f"MCAP file {str(self.path)!r} is not open (use RunLogger as a context manager)"
+            )
 
     def _last_t_s(self) -> float:
         return 0.0 if self.last_t_s is None else float(self.last_t_s)
@@ -577,7 +652,9 @@ class RunLogger:
         sid = self._writer.register_schema(
             name=schema["title"], encoding=SCHEMA_ENCODING, data=json.dumps(schema).encode()
         )
-        cid = self._writer.register_channel(topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=sid)
+        cid = self._writer.register_channel(
+            topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=sid
+        )
         self._channels[topic] = cid
         return cid
 
@@ -604,35 +681,45 @@ class RunLogger:
 
     def _write_start_metadata(self) -> None:
         w = self._writer
-        w.add_metadata("bws.run", {
-            "bws_mj_version": __version__,
-            "git_commit": git_commit(),
-            "command_line": shlex.join(self.argv),
-            "argv_json": json.dumps(self.argv),
-            "controller": self.controller,
-            "plant": self.plant,
-            "columns_json": json.dumps(list(self.columns)),
-            "created_utc": _now_utc(),
-            "python": sys.version.split()[0],
-            "mcap_library": _mcap_library(),
-        })
+        w.add_metadata(
+            "bws.run",
+            {
+                "bws_mj_version": __version__,
+                "git_commit": git_commit(),
+                "command_line": shlex.join(self.argv),
+                "argv_json": json.dumps(self.argv),
+                "controller": self.controller,
+                "plant": self.plant,
+                "columns_json": json.dumps(list(self.columns)),
+                "created_utc": _now_utc(),
+                "python": sys.version.split()[0],
+                "mcap_library": _mcap_library(),
+            },
+        )
         params = self.params.to_dict() if hasattr(self.params, "to_dict") else dict(self.params)
-        w.add_metadata("bws.parameters", {
-            f"{sec}.{name}": json.dumps(_clean(v)) for sec, fields in params.items()
-            for name, v in fields.items()
-        })
-        scen = {"reference": getattr(self.scenario, "reference", None),
-                "compensation": getattr(self.scenario, "compensation", None),
-                "duration_s": getattr(self.scenario, "duration_s", None)}
+        w.add_metadata(
+            "bws.parameters",
+            {
+                f"{sec}.{name}": json.dumps(_clean(v))
+                for sec, fields in params.items()
+                for name, v in fields.items()
+            },
+        )
+        scen = {
+            "reference": getattr(self.scenario, "reference", None),
+            "compensation": getattr(self.scenario, "compensation", None),
+            "duration_s": getattr(self.scenario, "duration_s", None),
+        }
         try:
             win = self.scenario.evaluation_window(self.params)
             scen["evaluation_window_s"] = [float(win[0]), float(win[1])]
-        except Exception:  # noqa: BLE001 - metadata is best effort beyond the three fields
+        except Exception:  # noqa: BLE001, S110 - metadata is best effort beyond the three fields
             pass
         w.add_metadata("bws.scenario", {k: json.dumps(_clean(v)) for k, v in scen.items()})
-        w.add_metadata("bws.plant_options",
-                       {str(k): json.dumps(_clean(v), default=str) for k, v in self.plant_options.items()})
-
+        w.add_metadata(
+            "bws.plant_options",
+            {str(k): json.dumps(_clean(v), default=str) for k, v in self.plant_options.items()},
+        )
 
 
 def _bulk_available() -> bool:
@@ -643,9 +730,12 @@ def _bulk_available() -> bool:
         return False
     try:
         cb = ChunkBuilder()
-        return (callable(getattr(Writer, "_Writer__finalize_chunk", None))
-                and hasattr(cb.record_writer, "_buffer") and hasattr(cb, "message_indices")
-                and hasattr(cb, "num_messages"))
+        return (
+            callable(getattr(Writer, "_Writer__finalize_chunk", None))
+            and hasattr(cb.record_writer, "_buffer")
+            and hasattr(cb, "message_indices")
+            and hasattr(cb, "num_messages")
+        )
     except Exception:  # noqa: BLE001 - any other mcap version: use the public API
         return False
 
@@ -684,13 +774,21 @@ class _Batch:
     def __len__(self) -> int:
         return len(self.datas)
 
-    def __getitem__(self, s: slice) -> "_Batch":
+    def __getitem__(self, s: slice) -> _Batch:
         return _Batch(self.cids[s], self.ns[s], self.seqs[s], self.datas[s])
 
 
 #: A Message record's fixed part: opcode, record length, channel, sequence, log and publish time.
-_MESSAGE_HEADER = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
-                            ("log_time", "<u8"), ("publish_time", "<u8")])
+_MESSAGE_HEADER = np.dtype(
+    [
+        ("op", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)
 assert _MESSAGE_HEADER.itemsize == 31
 _MESSAGE_OPCODE = 0x05
 
@@ -745,7 +843,9 @@ def _add_messages_bulk(writer: Any, batch: _Batch, chunk_size: int) -> None:
             index.records.extend([(ns_list[i], offs[i]) for i in sel])
             stats.channel_message_counts[cid] += len(sel)
         lo, hi = int(seg_ns.min()), int(seg_ns.max())
-        stats.message_start_time = lo if stats.message_count == 0 else min(lo, stats.message_start_time)
+        stats.message_start_time = (
+            lo if stats.message_count == 0 else min(lo, stats.message_start_time)
+        )
         stats.message_end_time = max(hi, stats.message_end_time)
         stats.message_count += i1 - i0
         cb.message_start_time = lo if cb.num_messages == 0 else min(lo, cb.message_start_time)
@@ -836,7 +936,9 @@ class _Scan:
 def _check_file(path: Path) -> tuple[int, bool]:
     """Returns (size in bytes, has a footer) of an MCAP file; McapError if it is none."""
     if not path.exists():
-        raise McapError(f"no such file: {str(path)!r} (give an MCAP file, e.g. OUT/run.mcap of `bws simulate`)")
+        raise McapError(
+            f"no such file: {str(path)!r} (give an MCAP file, e.g. OUT/run.mcap of `bws simulate`)"
+        )
     if not path.is_file():
         raise McapError(f"{str(path)!r} is not a file (give an MCAP file, e.g. OUT/run.mcap)")
     try:
@@ -924,14 +1026,29 @@ def _info_from_scan(path: Path, size: int, sc: _Scan, complete: bool) -> McapInf
     chans = []
     for cid, ch in sorted(sc.channels.items()):
         schema = sc.schemas.get(ch.schema_id)
-        chans.append(ChannelInfo(ch.topic, schema.name if schema else "", schema.encoding if schema else "",
-                                 ch.message_encoding, sc.counts.get(cid, 0)))
+        chans.append(
+            ChannelInfo(
+                ch.topic,
+                schema.name if schema else "",
+                schema.encoding if schema else "",
+                ch.message_encoding,
+                sc.counts.get(cid, 0),
+            )
+        )
     return McapInfo(
-        path=path, size_bytes=size, complete=complete,
-        library=getattr(sc.header, "library", ""), profile=getattr(sc.header, "profile", ""),
-        channels=chans, metadata={m.name: dict(m.metadata) for m in sc.metadata},
-        message_count=sum(sc.counts.values()), start_ns=sc.start_ns, end_ns=sc.end_ns,
-        chunk_count=sc.chunks, compression=sorted(sc.compression), problem=sc.error,
+        path=path,
+        size_bytes=size,
+        complete=complete,
+        library=getattr(sc.header, "library", ""),
+        profile=getattr(sc.header, "profile", ""),
+        channels=chans,
+        metadata={m.name: dict(m.metadata) for m in sc.metadata},
+        message_count=sum(sc.counts.values()),
+        start_ns=sc.start_ns,
+        end_ns=sc.end_ns,
+        chunk_count=sc.chunks,
+        compression=sorted(sc.compression),
+        problem=sc.error,
     )
 
 
@@ -957,7 +1074,9 @@ def read_info(path: str | os.PathLike[str], *, recover: bool = False) -> McapInf
             summary = reader.get_summary()
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     except Exception as exc:  # noqa: BLE001
-        raise McapError(f"{str(path)!r} is a damaged MCAP file: {type(exc).__name__}: {exc}") from None
+        raise McapError(
+            f"{str(path)!r} is a damaged MCAP file: {type(exc).__name__}: {exc}"
+        ) from None
     if summary is None or summary.statistics is None:
         sc = _scan(path)  # a valid file without summary: count by reading it through
         return _info_from_scan(path, size, sc, complete=True)
@@ -965,27 +1084,44 @@ def read_info(path: str | os.PathLike[str], *, recover: bool = False) -> McapInf
     chans = []
     for cid, ch in sorted(summary.channels.items()):
         schema = summary.schemas.get(ch.schema_id)
-        chans.append(ChannelInfo(ch.topic, schema.name if schema else "", schema.encoding if schema else "",
-                                 ch.message_encoding, int(st.channel_message_counts.get(cid, 0))))
+        chans.append(
+            ChannelInfo(
+                ch.topic,
+                schema.name if schema else "",
+                schema.encoding if schema else "",
+                ch.message_encoding,
+                int(st.channel_message_counts.get(cid, 0)),
+            )
+        )
     n = int(st.message_count)
     return McapInfo(
-        path=path, size_bytes=size, complete=True, library=header.library, profile=header.profile,
-        channels=chans, metadata=metadata, message_count=n,
-        start_ns=int(st.message_start_time) if n else None, end_ns=int(st.message_end_time) if n else None,
+        path=path,
+        size_bytes=size,
+        complete=True,
+        library=header.library,
+        profile=header.profile,
+        channels=chans,
+        metadata=metadata,
+        message_count=n,
+        start_ns=int(st.message_start_time) if n else None,
+        end_ns=int(st.message_end_time) if n else None,
         chunk_count=len(summary.chunk_indexes),
         compression=sorted({ci.compression or "none" for ci in summary.chunk_indexes}),
     )
 
 
 def iter_messages(
-    path: str | os.PathLike[str], *, topics: Sequence[str] | None = None, recover: bool = False,
+    path: str | os.PathLike[str],
+    *,
+    topics: Sequence[str] | None = None,
+    recover: bool = False,
 ) -> Iterator[tuple[str, int, Any]]:
     """Yields (topic, log time [ns], decoded JSON message) in file order (per topic: time order).
 
     Raises McapError for a file that is not MCAP, truncated (unless ``recover``) or damaged.
     """
     path = Path(path)
-    size, complete = _check_file(path)
+    _size, complete = _check_file(path)
     wanted = None if topics is None else set(topics)
     if complete:
         from mcap.reader import SeekingReader
@@ -998,7 +1134,9 @@ def iter_messages(
         except McapError:
             raise
         except Exception as exc:  # noqa: BLE001
-            raise McapError(f"{str(path)!r} is a damaged MCAP file: {type(exc).__name__}: {exc}") from None
+            raise McapError(
+                f"{str(path)!r} is a damaged MCAP file: {type(exc).__name__}: {exc}"
+            ) from None
         return
     got: list[tuple[str, int, Any]] = []
 
@@ -1018,7 +1156,9 @@ def _decode(ch: Any, msg: Any) -> Any:
     try:
         return json.loads(msg.data)
     except ValueError as exc:
-        raise McapError(f"message on {ch.topic} at log time {msg.log_time} ns is not JSON: {exc}") from None
+        raise McapError(
+            f"message on {ch.topic} at log time {msg.log_time} ns is not JSON: {exc}"
+        ) from None
 
 
 @dataclass

@@ -22,8 +22,15 @@ SHORT = Scenario("sigmoid", "none", 0.6)  # 600 rows at 1 kHz, 3 batches of simu
 
 
 def _log_run(path, controller="adaptive", scenario=SHORT, **kw):
-    with M.RunLogger(path, params=PARAMS, scenario=scenario, controller=controller, plant="lumped",
-                     argv=["bws", "simulate", "--out", "dir with space"], **kw) as logger:
+    with M.RunLogger(
+        path,
+        params=PARAMS,
+        scenario=scenario,
+        controller=controller,
+        plant="lumped",
+        argv=["bws", "simulate", "--out", "dir with space"],
+        **kw,
+    ) as logger:
         result = simulate(PARAMS, scenario, controller, on_rows=logger.on_rows, progress=False)
         logger.finish(result)
     return result
@@ -77,7 +84,7 @@ def test_log_time_is_sim_time_and_every_message_has_its_timestamp(adaptive_run):
         for (log_ns, msg), t in zip(msgs, t_s):
             assert log_ns == round(t * 1e9)
             assert msg["timestamp"] == {"sec": log_ns // 10**9, "nsec": log_ns % 10**9}
-    (log_ns, metrics), = _messages(path, M.TOPIC_METRICS)
+    ((log_ns, _),) = _messages(path, M.TOPIC_METRICS)
     assert log_ns == round(result.metrics["simulated_s"] * 1e9)
 
 
@@ -89,14 +96,19 @@ def test_export_writes_the_logged_columns(adaptive_run, tmp_path, capsys):
     assert tuple(header) == result.columns
     np.testing.assert_array_equal(np.loadtxt(csv, delimiter=",", skiprows=1), result.data)
     metrics = json.loads((tmp_path / "csv" / "metrics.json").read_text())
-    assert metrics["ended"] == "completed" and metrics["control_steps"] == result.metrics["control_steps"]
+    assert (
+        metrics["ended"] == "completed"
+        and metrics["control_steps"] == result.metrics["control_steps"]
+    )
     assert "600 rows x 26 columns" in capsys.readouterr().out
 
 
 def test_run_and_save_mcap_matches_timeseries_csv(tmp_path):
     from bws_mj.results import read_timeseries
 
-    result = run_and_save(PARAMS, SHORT, "model-based", out=tmp_path, argv=["bws", "test"], progress=False)
+    result = run_and_save(
+        PARAMS, SHORT, "model-based", out=tmp_path, argv=["bws", "test"], progress=False
+    )
     ts = M.read_timeseries(tmp_path / "run.mcap")
     csv = read_timeseries(tmp_path / "timeseries.csv")
     assert tuple(csv) == ts.columns == result.columns
@@ -110,8 +122,9 @@ def test_non_finite_values_are_null_in_json_and_nan_back(tmp_path):
     rows[:, 0] = [0.0, 0.001, 0.002]
     rows[1, LOG_COLUMNS.index("force_N")] = np.nan
     rows[2, LOG_COLUMNS.index("torque_Nm")] = np.inf
-    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
-                     argv=[]) as logger:
+    with M.RunLogger(
+        path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped", argv=[]
+    ) as logger:
         logger.on_rows(rows)
     raw = [m for _, m in _messages(path, M.TOPIC_STATE)]
     assert raw[1]["force_N"] is None
@@ -133,7 +146,9 @@ def _schemas(path):
 def test_channels_have_json_schemas_foxglove_reads(adaptive_run):
     path, _ = adaptive_run
     schemas = _schemas(path)
-    expected = {c.topic: c.schema_name for c in M.SERIES_CHANNELS} | {M.TOPIC_METRICS: "bws.Metrics"}
+    expected = {c.topic: c.schema_name for c in M.SERIES_CHANNELS} | {
+        M.TOPIC_METRICS: "bws.Metrics"
+    }
     assert {t: s.name for t, (s, _) in schemas.items()} == expected
     for topic, (schema, channel) in schemas.items():
         assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
@@ -141,10 +156,13 @@ def test_channels_have_json_schemas_foxglove_reads(adaptive_run):
         assert doc["title"] == schema.name and doc["type"] == "object"
         ts = doc["properties"]["timestamp"]
         assert ts["type"] == "object"
-        assert {k: v["type"] for k, v in ts["properties"].items()} == {"sec": "integer", "nsec": "integer"}
+        assert {k: v["type"] for k, v in ts["properties"].items()} == {
+            "sec": "integer",
+            "nsec": "integer",
+        }
         if topic == M.TOPIC_METRICS:
             continue
-        (_, msg), = _messages(path, topic)[:1]
+        ((_, msg),) = _messages(path, topic)[:1]
         assert set(msg) == set(doc["properties"])  # every field declared, every declared field sent
         assert all(doc["properties"][k]["type"] == "number" for k in msg if k != "timestamp")
 
@@ -153,17 +171,28 @@ def test_channels_have_json_schemas_foxglove_reads(adaptive_run):
 FOXGLOVE_FIELDS = {
     "foxglove.CompressedVideo": {"timestamp", "frame_id", "data", "format"},
     "foxglove.FrameTransforms": {"transforms"},
-    "foxglove.FrameTransform": {"timestamp", "parent_frame_id", "child_frame_id", "translation", "rotation"},
+    "foxglove.FrameTransform": {
+        "timestamp",
+        "parent_frame_id",
+        "child_frame_id",
+        "translation",
+        "rotation",
+    },
 }
 
 
 def test_video_frames_and_transforms_use_the_foxglove_schemas(tmp_path):
     path = tmp_path / "render.mcap"
     frame = bytes(range(256)) * 3
-    tf = {"parent_frame_id": "world", "child_frame_id": "trolley2",
-          "translation": {"x": 0.5, "y": 0.0, "z": 1.2}, "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
-    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="model-based", plant="mujoco",
-                     argv=[]) as logger:
+    tf = {
+        "parent_frame_id": "world",
+        "child_frame_id": "trolley2",
+        "translation": {"x": 0.5, "y": 0.0, "z": 1.2},
+        "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+    }
+    with M.RunLogger(
+        path, params=PARAMS, scenario=SHORT, controller="model-based", plant="mujoco", argv=[]
+    ) as logger:
         logger.log_video_frame(0.04, frame)
         logger.log_frame_transforms(0.04, [tf])
         with pytest.raises(ValueError, match="rotation"):
@@ -175,7 +204,11 @@ def test_video_frames_and_transforms_use_the_foxglove_schemas(tmp_path):
     assert video_ch.message_encoding == "json"
     vdoc = json.loads(video_schema.data)
     assert set(vdoc["properties"]) == FOXGLOVE_FIELDS["foxglove.CompressedVideo"]
-    assert vdoc["properties"]["data"] == {**vdoc["properties"]["data"], "type": "string", "contentEncoding": "base64"}
+    assert vdoc["properties"]["data"] == {
+        **vdoc["properties"]["data"],
+        "type": "string",
+        "contentEncoding": "base64",
+    }
     tdoc = json.loads(tf_schema.data)
     assert tf_schema.name == "foxglove.FrameTransforms"
     assert set(tdoc["properties"]) == FOXGLOVE_FIELDS["foxglove.FrameTransforms"]
@@ -204,8 +237,12 @@ def test_file_is_chunked_compressed_and_indexed(adaptive_run):
         assert ci.uncompressed_size <= M.CHUNK_SIZE_BYTES + 4096
     # Seeking by time reads only matching chunks and gives their messages.
     with open(path, "rb") as f:
-        got = [m.log_time for _, _, m in make_reader(f).iter_messages(
-            topics=[M.TOPIC_STATE], starting_at=300_000_000, ending_at=300_000_000)]
+        got = [
+            m.log_time
+            for _, _, m in make_reader(f).iter_messages(
+                topics=[M.TOPIC_STATE], starting_at=300_000_000, ending_at=300_000_000
+            )
+        ]
     assert got == [300_000_000]
 
 
@@ -232,12 +269,22 @@ def test_metadata_records_parameters_scenario_version_commit_and_command_line(ad
 
 def test_plant_options_are_recorded(tmp_path):
     path = tmp_path / "opts.mcap"
-    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="model-based", plant="mujoco",
-                     plant_options={"seed": 3, "noise": True, "backlash_rad": 0.01}, argv=[]):
+    with M.RunLogger(
+        path,
+        params=PARAMS,
+        scenario=SHORT,
+        controller="model-based",
+        plant="mujoco",
+        plant_options={"seed": 3, "noise": True, "backlash_rad": 0.01},
+        argv=[],
+    ):
         pass
     md = M.read_info(path).metadata
     assert {k: json.loads(v) for k, v in md["bws.plant_options"].items()} == {
-        "seed": 3, "noise": True, "backlash_rad": 0.01}
+        "seed": 3,
+        "noise": True,
+        "backlash_rad": 0.01,
+    }
 
 
 def test_git_commit_is_unknown_without_git(monkeypatch):
@@ -256,12 +303,22 @@ def test_bulk_path_is_byte_identical_to_add_message(tmp_path, monkeypatch, chunk
     monkeypatch.setattr(M, "git_commit", lambda: "abc")
     monkeypatch.setattr(M, "_now_utc", lambda: "2026-01-01T00:00:00+00:00")
     batches = []
-    result = simulate(PARAMS, SHORT, "adaptive", on_rows=lambda r: batches.append(r.copy()), progress=False)
+    result = simulate(
+        PARAMS, SHORT, "adaptive", on_rows=lambda r: batches.append(r.copy()), progress=False
+    )
     paths = []
     for bulk in (True, False):  # the same rows and metrics through either path
         paths.append(tmp_path / f"bulk_{bulk}.mcap")
-        with M.RunLogger(paths[-1], params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
-                         argv=["bws"], bulk=bulk, chunk_size_bytes=chunk_size_bytes) as logger:
+        with M.RunLogger(
+            paths[-1],
+            params=PARAMS,
+            scenario=SHORT,
+            controller="adaptive",
+            plant="lumped",
+            argv=["bws"],
+            bulk=bulk,
+            chunk_size_bytes=chunk_size_bytes,
+        ) as logger:
             assert logger.bulk is bulk
             for rows in batches:
                 logger.on_rows(rows)
@@ -279,11 +336,12 @@ def test_exception_in_the_run_still_closes_a_readable_file(tmp_path):
     path = tmp_path / "err.mcap"
     rows = np.zeros((5, len(LOG_COLUMNS)))
     rows[:, 0] = np.arange(5) * 1e-3
-    with pytest.raises(RuntimeError, match="boom"):
-        with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
-                         argv=[]) as logger:
-            logger.on_rows(rows)
-            raise RuntimeError("boom")
+    logger = M.RunLogger(
+        path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped", argv=[]
+    )
+    with pytest.raises(RuntimeError, match="boom"), logger:
+        logger.on_rows(rows)
+        raise RuntimeError("boom")
     info = M.read_info(path)
     assert info.complete and info.ended == "error" and "boom" in info.metadata["bws.end"]["message"]
     assert info.channel(M.TOPIC_STATE).message_count == 5
@@ -293,18 +351,27 @@ def test_exception_in_the_run_still_closes_a_readable_file(tmp_path):
 
 def test_keyboard_interrupt_is_recorded_as_interrupted(tmp_path):
     path = tmp_path / "int.mcap"
-    with pytest.raises(KeyboardInterrupt):
-        with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped", argv=[]):
-            raise KeyboardInterrupt
+    logger = M.RunLogger(
+        path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped", argv=[]
+    )
+    with pytest.raises(KeyboardInterrupt), logger:
+        raise KeyboardInterrupt
     assert M.read_info(path).ended == "interrupted"
 
 
 def test_diverged_run_is_readable_and_says_so(tmp_path):
     path = tmp_path / "div.mcap"
-    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="model-based", plant="lumped",
-                     argv=[]) as logger:
-        result = simulate(PARAMS, SHORT, "model-based", control_rate_hz=150_000.0,
-                          on_rows=logger.on_rows, progress=False)
+    with M.RunLogger(
+        path, params=PARAMS, scenario=SHORT, controller="model-based", plant="lumped", argv=[]
+    ) as logger:
+        result = simulate(
+            PARAMS,
+            SHORT,
+            "model-based",
+            control_rate_hz=150_000.0,
+            on_rows=logger.on_rows,
+            progress=False,
+        )
         logger.finish(result)
     assert result.metrics["ended"] == "diverged"
     ts = M.read_timeseries(path)
@@ -314,7 +381,9 @@ def test_diverged_run_is_readable_and_says_so(tmp_path):
 
 
 # -- bad files -----------------------------------------------------------------------------
-@pytest.mark.parametrize("content", [b"", b"hello world, not mcap", b"\x89PNG\r\n\x1a\n" + bytes(100)])
+@pytest.mark.parametrize(
+    "content", [b"", b"hello world, not mcap", b"\x89PNG\r\n\x1a\n" + bytes(100)]
+)
 @pytest.mark.parametrize("command", ["inspect", "export"])
 def test_not_mcap_gives_a_clear_error_and_exit_2(tmp_path, capsys, content, command):
     bad = tmp_path / "bad.mcap"
@@ -408,15 +477,24 @@ def test_a_signal_during_a_write_waits_until_the_batch_is_written(tmp_path, monk
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
-        with pytest.raises(KeyboardInterrupt):
-            with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped",
-                             argv=[], bulk=real is not None) as logger:
-                if real is not None:
-                    monkeypatch.setattr(M, "_add_messages_bulk", write_and_get_signalled)
-                else:  # pragma: no cover - public-API path
-                    monkeypatch.setattr(logger._writer, "add_message", _signal_once(logger._writer.add_message))
-                logger.on_rows(rows)
-                pytest.fail("the signal should end the run after the batch")  # pragma: no cover
+        logger = M.RunLogger(
+            path,
+            params=PARAMS,
+            scenario=SHORT,
+            controller="adaptive",
+            plant="lumped",
+            argv=[],
+            bulk=real is not None,
+        )
+        with pytest.raises(KeyboardInterrupt), logger:
+            if real is not None:
+                monkeypatch.setattr(M, "_add_messages_bulk", write_and_get_signalled)
+            else:  # pragma: no cover - public-API path
+                monkeypatch.setattr(
+                    logger._writer, "add_message", _signal_once(logger._writer.add_message)
+                )
+            logger.on_rows(rows)
+            pytest.fail("the signal should end the run after the batch")  # pragma: no cover
         assert signal.getsignal(signal.SIGTERM) is on_term  # the run's handler is back
     finally:
         signal.signal(signal.SIGTERM, old)
@@ -445,8 +523,9 @@ def test_everything_on_disk_while_open_is_recoverable(tmp_path, monkeypatch):
     path, snap = tmp_path / "live.mcap", tmp_path / "killed.mcap"
     rows = np.zeros((250, len(LOG_COLUMNS)))
     rows[:, 0] = np.arange(250) * 1e-3
-    with M.RunLogger(path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="mujoco",
-                     argv=[]) as logger:
+    with M.RunLogger(
+        path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="mujoco", argv=[]
+    ) as logger:
         logger.on_rows(rows)
         for i in range(3):
             logger.log_video_frame(0.04 * i, b"frame%d" % i)
@@ -467,8 +546,9 @@ def test_export_of_an_mcap_without_bws_series_is_a_clear_error(tmp_path, capsys)
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
-        sid = w.register_schema("foxglove.CompressedVideo", "jsonschema",
-                                json.dumps(M.COMPRESSED_VIDEO_SCHEMA).encode())
+        sid = w.register_schema(
+            "foxglove.CompressedVideo", "jsonschema", json.dumps(M.COMPRESSED_VIDEO_SCHEMA).encode()
+        )
         cid = w.register_channel("/camera", "json", sid)
         w.add_message(cid, 0, b'{"format":"h264"}', 0)
         w.finish()
@@ -479,8 +559,14 @@ def test_export_of_an_mcap_without_bws_series_is_a_clear_error(tmp_path, capsys)
 
 
 def test_finish_twice_is_refused(tmp_path):
-    with M.RunLogger(tmp_path / "f.mcap", params=PARAMS, scenario=SHORT, controller="model-based",
-                     plant="lumped", argv=[]) as logger:
+    with M.RunLogger(
+        tmp_path / "f.mcap",
+        params=PARAMS,
+        scenario=SHORT,
+        controller="model-based",
+        plant="lumped",
+        argv=[],
+    ) as logger:
         logger.finish({"ended": "completed", "simulated_s": 0.0})
         with pytest.raises(McapError, match="already ended"):
             logger.finish({"ended": "completed", "simulated_s": 0.0})

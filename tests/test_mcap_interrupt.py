@@ -26,14 +26,29 @@ BWS = Path(sys.executable).with_name("bws")
 DURATION_S = 30.0  # ~3 s of wall time at the default 500 kHz: the kill always lands mid-run
 LOG_DT_S = 1e-3
 
-pytestmark = pytest.mark.skipif(os.name != "posix" or not BWS.exists(), reason="needs POSIX signals and the bws script")
+pytestmark = pytest.mark.skipif(
+    os.name != "posix" or not BWS.exists(), reason="needs POSIX signals and the bws script"
+)
 
 
-def _start_and_stop(out: Path, sig: int, *, min_bytes: int = 400_000) -> subprocess.CompletedProcess:
+def _start_and_stop(
+    out: Path, sig: int, *, min_bytes: int = 400_000
+) -> subprocess.CompletedProcess:
     """Starts `bws simulate` and sends ``sig`` once its run.mcap holds some flushed chunks."""
     proc = subprocess.Popen(
-        [str(BWS), "simulate", "--controller", "adaptive", "--duration", str(DURATION_S), "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            str(BWS),
+            "simulate",
+            "--controller",
+            "adaptive",
+            "--duration",
+            str(DURATION_S),
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     mcap = out / "run.mcap"
     deadline = time.monotonic() + 60
@@ -99,7 +114,12 @@ def test_sigkill_leaves_every_complete_chunk_readable(tmp_path, capsys):
     # What survives: every batch flushed before the kill, >= the bytes we waited for.
     assert len(ts.data) >= 250 and ts.data[-1, 0] < DURATION_S
     assert ts.info.chunk_count >= 2 and size >= 400_000
-    assert set(ts.info.metadata) >= {"bws.run", "bws.parameters", "bws.scenario", "bws.plant_options"}
+    assert set(ts.info.metadata) >= {
+        "bws.run",
+        "bws.parameters",
+        "bws.scenario",
+        "bws.plant_options",
+    }
     assert cli.main(["export", str(path), "--csv", str(tmp_path / "csv"), "--recover"]) == 0
     capsys.readouterr()
     back = np.loadtxt(tmp_path / "csv" / "timeseries.csv", delimiter=",", skiprows=1)

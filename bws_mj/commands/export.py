@@ -7,12 +7,22 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("export", help="write the time series of a run.mcap as CSV", description=__doc__)
+    p = sub.add_parser(
+        "export", help="write the time series of a run.mcap as CSV", description=__doc__
+    )
     p.add_argument("file", type=Path, metavar="FILE.mcap", help="an MCAP file, e.g. OUT/run.mcap")
-    p.add_argument("--csv", type=Path, required=True, metavar="DIR",
-                   help="directory for timeseries.csv (the logged columns) and metrics.json")
-    p.add_argument("--recover", action="store_true",
-                   help="read a truncated file (writer killed) as far as its complete chunks go")
+    p.add_argument(
+        "--csv",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="directory for timeseries.csv (the logged columns) and metrics.json",
+    )
+    p.add_argument(
+        "--recover",
+        action="store_true",
+        help="read a truncated file (writer killed) as far as its complete chunks go",
+    )
     p.set_defaults(run=run)
 
 
@@ -26,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
     out = prepare_out_dir(args.csv)
     csv_path = out / "timeseries.csv"
     # %.17g: every float64 comes back exactly (timeseries.csv of a run uses %.10g).
-    np.savetxt(csv_path, ts.data, delimiter=",", header=",".join(ts.columns), comments="", fmt="%.17g")
+    np.savetxt(
+        csv_path, ts.data, delimiter=",", header=",".join(ts.columns), comments="", fmt="%.17g"
+    )
     written = [csv_path.name]
     if ts.metrics is not None:
         write_json(out / "metrics.json", ts.metrics)
@@ -34,5 +46,7 @@ def run(args: argparse.Namespace) -> int:
     t = ts.column("t_s") if "t_s" in ts.columns and len(ts.data) else None
     span = "" if t is None else f", t = {t[0]:g} to {t[-1]:g} s"
     state = "" if ts.info.complete else " (recovered from a truncated file)"
-    print(f"{len(ts.data)} rows x {len(ts.columns)} columns{span}{state} -> {out}/{{{','.join(written)}}}")
+    print(
+        f"{len(ts.data)} rows x {len(ts.columns)} columns{span}{state} -> {out}/{{{','.join(written)}}}"
+    )
     return 0
