@@ -66,11 +66,13 @@ MAX_TORQUE_TARGET_NM = 5.0
 EVAL_COMPENSATION = "partial"
 EVAL_DURATION_S = 8.0
 
-#: Shipped gain sets: name -> control rate, controller, force-integral gain.
-#: The TOML files hold the overrides of ParamSet fields (usable with --params); the
-#: force-integral gain Lambda_i lives here until ControllerGains has a field for it.
+#: Shipped gain sets: name -> control rate, controller, force-integral gain and torque
+#: bound ("servo": multibody.servo_torque_limit_nm; absent: none). The TOML files hold the
+#: overrides of ParamSet fields (usable with --params); Lambda_i and the bound live here
+#: until ControllerGains has fields for them.
 GAINSETS: dict[str, dict[str, Any]] = {
-    "rate_1khz": {"control_rate_hz": 1000.0, "controller": "force-integral", "lambda_i_per_s2": 3.0e4},
+    "rate_1khz": {"control_rate_hz": 1000.0, "controller": "force-integral", "lambda_i_per_s2": 3.0e4,
+                  "torque_limit": "servo"},
     "rate_2khz": {"control_rate_hz": 2000.0, "controller": "model-based", "lambda_i_per_s2": 0.0},
     "rate_5khz": {"control_rate_hz": 5000.0, "controller": "model-based", "lambda_i_per_s2": 0.0},
     "rate_1khz_paper_structure": {
@@ -79,7 +81,7 @@ GAINSETS: dict[str, dict[str, Any]] = {
     # Also radius <= 0.98 with a one-period measurement delay (search(robust_to_delay=True)).
     "rate_2khz_delay_robust": {
         "control_rate_hz": 2000.0, "controller": "force-integral", "lambda_i_per_s2": 1.0e5,
-        "robust_to_delay": True,
+        "robust_to_delay": True, "torque_limit": "servo",
     },
     "rate_5khz_delay_robust": {
         "control_rate_hz": 5000.0, "controller": "model-based", "lambda_i_per_s2": 0.0,
@@ -99,20 +101,22 @@ class GainSet:
     controller: str
     lambda_i_per_s2: float
     path: str
+    torque_limit_nm: float = 0.0
     meta: dict[str, Any] = field(default_factory=dict)
 
     def controller_spec(self) -> st.ControllerSpec:
         """Returns what :func:`bws_mj.stability.sampled_map` and :func:`run` accept."""
         if self.controller == "force-integral":
-            li = self.lambda_i_per_s2
-            return lambda p, dt: _force_integral(p, dt, li)
+            li, umax = self.lambda_i_per_s2, self.torque_limit_nm
+            return lambda p, dt: _force_integral(p, dt, li, umax)
         return self.controller
 
 
-def _force_integral(params: ParamSet, period_s: float, lambda_i: float) -> Controller:
+def _force_integral(params: ParamSet, period_s: float, lambda_i: float,
+                    torque_limit_nm: float = 0.0) -> Controller:
     from controllers.force_integral import ForceIntegralController
 
-    return ForceIntegralController(params, period_s, lambda_i)
+    return ForceIntegralController(params, period_s, lambda_i, torque_limit_nm)
 
 
 def gainset_path(name: str) -> Path:
@@ -127,9 +131,14 @@ def load_gainset(name: str) -> GainSet:
     path = gainset_path(name)
     overrides = tomllib.loads(path.read_text(encoding="utf-8"))
     meta = GAINSETS[name]
+    params = ParamSet().replace(overrides)
+    umax = 0.0
+    if meta.get("torque_limit") == "servo":
+        umax = float(getattr(params.multibody, "servo_torque_limit_nm", MAX_TORQUE_TARGET_NM))
     return GainSet(
         name=name,
-        params=ParamSet().replace(overrides),
+        params=params,
+        torque_limit_nm=umax,
         overrides=overrides,
         control_rate_hz=float(meta["control_rate_hz"]),
         controller=str(meta["controller"]),
@@ -298,6 +307,7 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
         "control_rate_hz": gs.control_rate_hz,
         "gains": gs.overrides.get("gains", {}),
         "lambda_i_per_s2": gs.lambda_i_per_s2,
+        "torque_limit_nm": gs.torque_limit_nm,
         "spectral_radius": rho,
         "spectral_radius_with_delay": rho_delay,
         "eigenvalues_z": [[float(z.real), float(z.imag)] for z in ev],
@@ -324,6 +334,7 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
     out["meets_radius_with_delay"] = rho_delay <= RADIUS_TARGET
     out["meets_error"] = err is not None and err <= MAX_ERROR_TARGET_N
     out["meets_torque_after_5s"] = tq is not None and tq <= MAX_TORQUE_TARGET_NM
+    out["meets_torque_whole_run"] = bool(m["stable"] and m["max_abs_torque_Nm"] <= MAX_TORQUE_TARGET_NM)
     out["meets_all"] = bool(out["meets_radius"] and out["meets_error"] and out["meets_torque_after_5s"])
     return out
 

@@ -36,6 +36,9 @@ RATE_SEARCH_HZ = (10.0, 1.0e8)
 #: Default rate = the smallest of 1, 2, 5 x 10^n Hz at or above this factor x the minimum.
 DEFAULT_RATE_MARGIN = 2.0
 N_Z = 6
+#: Size of the state perturbations that build the sampled map (linear, so any size works
+#: while a controller's torque bound stays inactive).
+SAMPLED_PERTURBATION = 1e-12
 CONTINUOUS_LABELS = ("phi_rad", "x_w_m", "phi_dot_rad_per_s", "x_w_dot_m_per_s", "theta_ad_rad")
 SAMPLED_LABELS = CONTINUOUS_LABELS + ("theta_ad_dot_prev_rad_per_s",)
 #: Controllers this module can build by name (the paper's two and the force-integral one).
@@ -263,9 +266,12 @@ def sampled_map(
     ref = np.zeros(3)
     meas = np.zeros(7)
     J = np.zeros((n, n))
+    # Columns from perturbations of SAMPLED_PERTURBATION (the map is linear, so J is exact
+    # up to rounding), small enough that no torque bound of the controller is reached.
+    eps = SAMPLED_PERTURBATION
     for i in range(n):
         z = np.zeros(n)
-        z[i] = 1.0
+        z[i] = eps
         x = z[:4].copy()
         ctrl.state[:] = 0.0
         ctrl.state[kernel.S_THAD] = z[4]
@@ -284,7 +290,7 @@ def sampled_map(
             J[N_Z + j, i] = ctrl.state[k]
         if measurement_delay:
             J[n_c:, i] = now
-    return J
+    return J / eps
 
 
 def sampled_eigenvalues(

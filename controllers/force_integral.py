@@ -20,6 +20,8 @@ class ForceIntegralController(Controller):
 
     ``lambda_i_per_s2`` [1/s^2] is the integral gain (0 gives the model-based law exactly);
     None reads ``params.gains.lambda_i_per_s2`` if that field exists, else 0.
+    ``torque_limit_nm`` [N m] bounds the torque with conditional-integration anti-windup
+    (see :mod:`controllers.kernel_force_integral`); None or 0: no bound.
     """
 
     name = "force-integral"
@@ -27,7 +29,8 @@ class ForceIntegralController(Controller):
     #: step() is not the paper kernel: compiled loops must call step() (see loop.simulate).
     compiled = False
 
-    def __init__(self, params: ParamSet, period_s: float, lambda_i_per_s2: float | None = None):
+    def __init__(self, params: ParamSet, period_s: float, lambda_i_per_s2: float | None = None,
+                 torque_limit_nm: float | None = None):
         if lambda_i_per_s2 is None:
             lambda_i_per_s2 = float(getattr(params.gains, "lambda_i_per_s2", 0.0))
         if not (np.isfinite(lambda_i_per_s2) and lambda_i_per_s2 >= 0.0):
@@ -35,9 +38,16 @@ class ForceIntegralController(Controller):
                 f"force_integral.lambda_i_per_s2 must be a finite number >= 0 [1/s^2], "
                 f"got {lambda_i_per_s2!r}"
             )
+        umax = 0.0 if torque_limit_nm is None else float(torque_limit_nm)
+        if not (np.isfinite(umax) and umax >= 0.0):
+            raise ParameterError(
+                f"force_integral.torque_limit_nm must be a finite number >= 0 [N m] (0: no bound), "
+                f"got {torque_limit_nm!r}"
+            )
         self.lambda_i_per_s2 = float(lambda_i_per_s2)
+        self.torque_limit_nm = umax
         super().__init__(params, period_s)
-        self.cfg = np.concatenate([self.cfg, [self.lambda_i_per_s2]])
+        self.cfg = np.concatenate([self.cfg, [self.lambda_i_per_s2, umax]])
         self.state = np.zeros(kernel_force_integral.ST_SIZE)
         self.reset()
 

@@ -15,8 +15,13 @@ theta_pd -> theta_pd + (Lambda_i / Lambda_p) I and theta_pd'' -> theta_pd'' + La
 which yields exactly the s_p and v_p' above. With Lambda_i = 0 it is the paper's
 model-based (or adaptive) law bit for bit.
 
+Optional torque bound (u_max > 0): the torque is clipped at +-u_max and, while it is,
+neither theta_ad nor the force integral is advanced (conditional-integration
+anti-windup). Without it a clipped servo lets theta_ad run away from theta_a during the
+300 N start and the loop never recovers (MuJoCo plant, torque-limit effect).
+
 Arrays: ``cfg`` is :func:`controllers.kernel.make_cfg`'s array followed by Lambda_i
-[1/s^2] at index CFG_LI; ``state`` is the paper kernel's state followed by the integral
+[1/s^2] at index CFG_LI and u_max [N m] at CFG_UMAX (0: no bound); ``state`` is the paper kernel's state followed by the integral
 I [N s] at index S_IEP; ``meas``, ``ref`` and ``out`` as in :mod:`controllers.kernel`
 (``out[6]`` is the true force error e_p, not the shifted one).
 """
@@ -29,7 +34,8 @@ import numpy as np
 from controllers import kernel
 
 CFG_LI = kernel.CFG_SIZE
-CFG_SIZE = kernel.CFG_SIZE + 1
+CFG_UMAX = kernel.CFG_SIZE + 1
+CFG_SIZE = kernel.CFG_SIZE + 2
 S_IEP = kernel.ST_SIZE
 ST_SIZE = kernel.ST_SIZE + 1
 
@@ -38,12 +44,14 @@ ST_SIZE = kernel.ST_SIZE + 1
 def control_step_fi(cfg, state, meas, ref, out):  # pragma: no cover - compiled
     """Computes the motor torque [N m] of the force-integral law and advances its state.
 
-    The integral is advanced by forward Euler, I[k+1] = I[k] + dt e_p[k], like theta_ad.
+    The integral is advanced by forward Euler, I[k+1] = I[k] + dt e_p[k], like theta_ad;
+    with the torque bound active (|u| > u_max) u is clipped and theta_ad and I hold.
     """
     li = cfg[CFG_LI]
     lp = cfg[kernel.C_LP]
     dt = cfg[kernel.C_DT]
     integral = state[S_IEP]
+    th_ad = state[kernel.S_THAD]
     e_p = ref[0] - meas[2]
     shifted = np.empty(3)
     shifted[0] = ref[0] + (li / lp) * integral
@@ -51,5 +59,11 @@ def control_step_fi(cfg, state, meas, ref, out):  # pragma: no cover - compiled
     shifted[2] = ref[2] + li * e_p
     u = kernel.control_step(cfg, state, meas, shifted, out)
     out[6] = e_p
+    umax = cfg[CFG_UMAX]
+    if umax > 0.0 and abs(u) > umax:
+        u = umax if u > 0.0 else -umax
+        out[0] = u
+        state[kernel.S_THAD] = th_ad
+        return u
     state[S_IEP] = integral + dt * e_p
     return u

@@ -144,3 +144,19 @@ def test_delay_map_predicts_the_delayed_simulation(name, stable):
 def test_delay_robust_sets_meet_targets_with_and_without_delay(name):
     ev = gd.evaluate(gd.load_gainset(name), sigmoid=False)
     assert ev["meets_all"] and ev["meets_radius_with_delay"]
+
+
+@pytest.mark.parametrize("name", ["rate_1khz", "rate_2khz_delay_robust"])
+def test_torque_bound_with_anti_windup_holds_over_the_whole_run(name):
+    gs = gd.load_gainset(name)
+    assert gs.torque_limit_nm > 0
+    ev = gd.evaluate(gs, sigmoid=False)
+    assert ev["max_abs_torque_whole_run_Nm"] <= gs.torque_limit_nm + 1e-12
+    assert ev["meets_torque_whole_run"] and ev["meets_all"]
+    # Without anti-windup the same clip would be the plant's job; the unbounded law's
+    # steady error is the same (the bound is active only during the start).
+    import dataclasses
+
+    free = gd.evaluate(dataclasses.replace(gs, torque_limit_nm=0.0), sigmoid=False)
+    assert free["max_abs_torque_whole_run_Nm"] > 5.0
+    assert ev["max_force_error_after_5s_N"] == pytest.approx(free["max_force_error_after_5s_N"], rel=0.02)
