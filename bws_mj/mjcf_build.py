@@ -45,6 +45,8 @@ TORSO_JOINT = "torso_z"
 LEG_ACTUATOR = "leg"
 ROPE_DAMPER_ACTUATOR = "rope_damper"
 VIEW_TENDONS = ("spring_left_view", "spring_right_view")
+#: Geoms the rope wraps: the only geoms with a role in the dynamics.
+WRAP_GEOMS = ("pulley_moving", "pulley_fixed")
 
 
 @dataclass(frozen=True)
@@ -62,8 +64,11 @@ class ModelOptions:
     rope_damping: bool = False
     #: True: torso with mass on a leg slide joint instead of the kinematic (mocap) torso.
     compliant: bool = False
-    #: False drops the two drawn (zero-stiffness) spring tendons; the plant does for speed.
-    visual_springs: bool = True
+    #: False drops everything only drawn (geoms other than the rope's pulleys, the two
+    #: zero-stiffness spring tendons and their sites) and fuses static bodies: the same
+    #: dynamics (every body has an explicit inertial), ~10-20 % faster steps. The plant
+    #: uses it; scene_model() and the shipped files keep the visuals.
+    visual: bool = True
 
     def __post_init__(self) -> None:
         if self.screw not in SCREWS:
@@ -166,9 +171,16 @@ def _patch(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None
         g[0] = 1.0
         act.gear = g
 
-    if not options.visual_springs:
+    if not options.visual:
         for name in VIEW_TENDONS:
             spec.delete(spec.tendon(name))
+        for geom in list(spec.geoms):
+            if geom.name not in WRAP_GEOMS:
+                spec.delete(geom)
+        for site in list(spec.sites):
+            if site.name.startswith("spring_"):
+                spec.delete(site)
+        spec.compiler.fusestatic = True
 
     if options.compliant:
         torso = spec.body("torso")

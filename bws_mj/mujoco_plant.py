@@ -374,7 +374,7 @@ def _options_from(effects: dict[str, Any]) -> tuple[ModelOptions, dict[str, Any]
     opts = ModelOptions(
         screw=eff["screw"], trolley1_mass=bool(eff["trolley1_mass"]), friction=bool(eff["friction"]),
         rope_slack=bool(eff["rope_slack"]), rope_damping=bool(eff["rope_damping"]),
-        compliant=bool(eff["compliant"]), visual_springs=False,
+        compliant=bool(eff["compliant"]), visual=False,
     )
     return opts, eff
 
@@ -626,7 +626,7 @@ class MujocoPlant:
 def scene_model(params: ParamSet, **effects: Any) -> mujoco.MjModel:
     """Returns the MjModel of mjcf/scene.xml (floor, lights, cameras) patched from params."""
     opts, _ = _options_from(effects)
-    opts = ModelOptions(**{**opts.__dict__, "visual_springs": True})
+    opts = ModelOptions(**{**opts.__dict__, "visual": True})
     return mjcf_build.build_model(params, scene=True, options=opts)
 
 

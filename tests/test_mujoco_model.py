@@ -27,6 +27,7 @@ OPTION_SETS = [
     ModelOptions(screw="gear"),
     ModelOptions(friction=True, rope_damping=True, compliant=True, trolley1_mass=True),
     ModelOptions(screw="gear", friction=True, rope_slack=False, compliant=True),
+    ModelOptions(visual=False, compliant=True, rope_damping=True),
 ]
 
 
@@ -34,7 +35,8 @@ def _warnings(data: mujoco.MjData) -> int:
     return int(sum(w.number for w in data.warning))
 
 
-@pytest.mark.parametrize("options", OPTION_SETS, ids=lambda o: f"{o.screw}-c{int(o.compliant)}")
+@pytest.mark.parametrize("options", OPTION_SETS,
+                         ids=lambda o: f"{o.screw}-c{int(o.compliant)}-v{int(o.visual)}")
 def test_compiles_and_runs_without_warnings(options):
     m = build_model(P, options=options)
     m.opt.timestep = 1e-4
@@ -111,8 +113,28 @@ def test_compiled_model_matches_parameter_set(screw):
         "multibody": {"trolley1_mass_kg": 3.0},
     })
     for p in (P, changed):
-        opts = ModelOptions(screw=screw)
-        _check_matches(build_model(p, options=opts), p, opts)
+        for visual in (True, False):
+            opts = ModelOptions(screw=screw, visual=visual)
+            _check_matches(build_model(p, options=opts), p, opts)
+        _check_matches(MujocoPlant(p, 1e-4, screw=screw).model, p, ModelOptions(screw=screw))
+
+
+@pytest.mark.parametrize("compliant", [False, True])
+def test_dropping_the_visuals_keeps_the_dynamics(compliant):
+    """The plant's model without drawn geoms moves exactly like the full one."""
+    traj = []
+    for visual in (True, False):
+        m = build_model(P, options=ModelOptions(visual=visual, compliant=compliant))
+        m.opt.timestep = 1e-4
+        d = mujoco.MjData(m)
+        d.qpos[m.jnt_qposadr[m.joint("xw").id]] = 0.001
+        d.ctrl[m.actuator("servo").id] = 0.3
+        mujoco.mj_step(m, d, nstep=3000)
+        traj.append([d.joint(n).qpos[0] for n in ("motor", "x1", "xw")] + [d.ten_length[m.tendon("rope").id]])
+    assert len(build_model(P, options=ModelOptions(visual=False)).geom_type) == 2
+    if compliant:
+        assert m.body("torso").mass[0] == pytest.approx(P.multibody.torso_mass_kg, rel=1e-12)
+    np.testing.assert_allclose(traj[0], traj[1], rtol=1e-9, atol=1e-12)
 
 
 def test_shipped_xml_holds_the_defaults():
