@@ -1,6 +1,6 @@
 """Tests that a `bws simulate` process stopped mid-run leaves its MCAP readable.
 
-SIGTERM: loop.simulate ends the run cleanly ("interrupted") and the logger closes the file
+SIGTERM or SIGINT: loop.simulate ends the run cleanly ("interrupted") and the logger closes the file
 with its summary. SIGKILL: no summary or footer, but every chunk written before the kill
 is complete and reads back with ``recover=True`` (one chunk is closed per 0.25 s batch of
 simulated time, so at most the batch being written is lost).
@@ -69,9 +69,10 @@ def _check_rows(data: np.ndarray) -> None:
     np.testing.assert_allclose(np.diff(t), LOG_DT_S, rtol=1e-9)
 
 
-def test_sigterm_leaves_a_complete_file_that_says_interrupted(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_sigterm_or_sigint_leaves_a_complete_file_that_says_interrupted(tmp_path, sig):
     out = tmp_path / "run"
-    proc = _start_and_stop(out, signal.SIGTERM)
+    proc = _start_and_stop(out, sig)
     assert proc.returncode == 130, proc.stderr
     assert proc.stdout.startswith("interrupted:")
     info = M.read_info(out / "run.mcap")
