@@ -29,6 +29,14 @@ Design procedure (issue 7, item 5), each step a function here:
    response to that step is hundreds of N m for any gains that meet the error target;
    with the sigmoid tightening (102) the whole-run torque is also reported.
 
+6. **Robustness** (:func:`search` with ``robust_to_delay``, :func:`evaluate_mujoco`): the
+   sets above lose stability with one period of measurement delay (radius 1.2-1.35), so
+   the ``*_delay_robust`` sets keep radius <= 0.98 with and without it. The MuJoCo
+   plant's torque limit makes theta_ad wind up during the 300 N start; the force-integral
+   sets therefore bound the torque themselves at the servo's peak
+   (multibody.servo_torque_limit_nm) with conditional-integration anti-windup, which
+   holds |torque| <= 5 N m over the whole run, the start included.
+
 What limits the paper's structure (:func:`paper_structure_limit`): step 2 needs
 K_Dp |j w + Lambda_p| ~ K_Dp Lambda_p >= sum |d_k| / 15 N ~ 1.6; the sampled loop bounds
 that product (the two force poles -2K_Dp/a2 and -Lambda_p must both stay well inside the

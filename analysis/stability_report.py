@@ -29,6 +29,8 @@ CHECK_MAX_DURATION_S = 20.0
 #: (the fast modes that decide stability have decayed; the slow -Lambda modes need not).
 SETTLED_SP_FRACTION = 1e-3
 LYAPUNOV_AFTER_S = 0.05
+#: Length [s] of the start run logged at every control period.
+LYAPUNOV_START_S = 0.005
 
 
 def continuous_section(params: ParamSet, controller: str) -> dict[str, Any]:
@@ -142,11 +144,15 @@ def lyapunov_section(
             key = f"{ctl}/{comp}"
             s = lyapunov.lyapunov_series(r)
             series[key] = s
+            # The start, logged at every control period (the fast poles act here).
+            r0 = simulate(params, Scenario("constant", comp, LYAPUNOV_START_S), ctl,
+                          control_rate_hz=rate_hz, log_rate_hz=rate_hz, progress=False)
             summaries[key] = {
                 "ended": r.metrics["ended"],
                 "log_rate_hz": log_rate,
                 "whole_run": lyapunov.summarize(s, after_s=0.0),
                 f"after_{LYAPUNOV_AFTER_S:g}s": lyapunov.summarize(s, after_s=LYAPUNOV_AFTER_S),
+                "start_every_period": lyapunov.summarize(lyapunov.lyapunov_series(r0), after_s=0.0),
             }
     return summaries, series
 
@@ -372,6 +378,14 @@ def to_markdown(rep: dict[str, Any]) -> str:
             L.append(f"| {key} | {v['ended']} | {100 * a['fraction_L_dot_positive']:.2f} | {a['max_L_dot_W']:.3g} | "
                      f"{a['t_of_max_L_dot_s']:.4g} | {a['rms_claimed_W']:.3g} | {a['rms_cross_W']:.3g} | "
                      f"{a['max_cross_over_claimed']:.3g} | {a['rms_disturbance_W']:.3g} | {a['rms_residual_W']:.3g} |")
+        L += ["", f"The start (first {LYAPUNOV_START_S * 1e3:g} ms, logged every control period):", "",
+              "| run | L(0) [J] | L(end) [J] | L' > 0 [% of t] | max L' [W] | rms -s^T K_D s [W] | rms cross [W] | rms residual [W] |",
+              "|---|---|---|---|---|---|---|---|"]
+        for key, v in rep["lyapunov"].items():
+            a = v["start_every_period"]
+            L.append(f"| {key} | {a['L_start_J']:.6g} | {a['L_end_J']:.6g} | {100 * a['fraction_L_dot_positive']:.2f} | "
+                     f"{a['max_L_dot_W']:.3g} | {a.get('rms_claimed_W', float('nan')):.3g} | "
+                     f"{a.get('rms_cross_W', float('nan')):.3g} | {a.get('rms_residual_W', float('nan')):.3g} |")
     if "gainsets" in rep:
         L += ["", "## Gain sets for practical rates (lumped, partial compensation, 300 N, torso (101))", "",
               "| set | controller | rate [Hz] | radius | radius, 1-period delay | min rate [Hz] | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | "
