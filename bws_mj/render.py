@@ -261,20 +261,20 @@ class RenderWorker:
         return float(np.frombuffer(head, dtype=np.float64)[0])
 
     def close(self) -> None:
-        """Ends the worker (idempotent)."""
+        """Ends the worker (idempotent), also one still busy answering requests."""
         proc, self.proc = self.proc, None
         if proc is not None:
             with contextlib.suppress(BrokenPipeError, OSError, ValueError):
                 assert proc.stdin is not None
                 proc.stdin.write(np.zeros(REQUEST_FLOATS).tobytes())
                 proc.stdin.close()
+            if proc.stdout is not None:
+                proc.stdout.close()  # a worker blocked writing a frame gets EPIPE and ends
             try:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-            if proc.stdout is not None:
-                proc.stdout.close()
         if self._stderr is not None:
             self._stderr.close()
             self._stderr = None
@@ -590,19 +590,29 @@ class Mp4Writer:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    def on_term(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+def _deferred_interrupts() -> Iterator[dict[str, bool]]:
+    """Yields a flag set by SIGINT or SIGTERM, so that the frame loop stops between frames.
 
+    A second signal raises KeyboardInterrupt at once (for a worker that does not answer).
+    """
+    state = {"stop": False}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        if state["stop"]:
+            raise KeyboardInterrupt
+        state["stop"] = True
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, on_signal)
+        except ValueError:  # not the main thread: signals stay as they are
+            pass
     try:
-        old = signal.signal(signal.SIGTERM, on_term)
-    except ValueError:  # not the main thread
-        old = None
-    try:
-        yield
+        yield state
     finally:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _poses(data: np.ndarray, columns: Sequence[str]) -> np.ndarray:
@@ -644,7 +654,6 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
     bufs = [np.empty((h, w, 3), dtype=np.uint8) for _ in range(2)]
     times = {"draw_s": 0.0, "wait_s": 0.0, "overlay_s": 0.0, "encode_s": 0.0, "mcap_s": 0.0}
     n = len(rows)
-    done = 0
     video_ended = "completed"
     wall0 = time.perf_counter()
 
@@ -662,13 +671,16 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
 
     writer = Mp4Writer(out_mp4, w, h, settings.frame_rate, crf=settings.crf, preset=settings.preset)
     try:
-        with _sigterm_as_interrupt():
+        with _deferred_interrupts() as signals:
             try:
                 in_flight = 0
                 for i in range(min(2, n)):  # one frame drawn while the previous is encoded
                     ask(i)
                     in_flight += 1
                 for i in range(n):
+                    if signals["stop"]:
+                        video_ended = "interrupted"
+                        break
                     buf = bufs[i % 2]
                     t0 = time.perf_counter()
                     times["draw_s"] += worker.receive(buf)
@@ -691,7 +703,6 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
                         scene.replay(*poses[rows[i]])
                         logger.log_frame_transforms(float(t_frame[i]), scene.body_transforms())
                         times["mcap_s"] += time.perf_counter() - t4
-                    done = i + 1
                 while in_flight:  # drain answers to requests made ahead
                     worker.receive(bufs[0])
                     in_flight -= 1
@@ -702,6 +713,7 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
             times["encode_s"] += time.perf_counter() - t0
     finally:
         writer.close()
+    done = writer.frames_written
     wall = time.perf_counter() - wall0
     stats: dict[str, Any] = {
         "video": str(out_mp4),

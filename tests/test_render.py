@@ -340,3 +340,40 @@ def test_requested_backend_that_fails_raises_backend_error(tmp_path):
     with pytest.raises(BackendError) as exc:
         open_worker(ParamSet(), RenderSettings(width=64, height=48, backend="egl"), env=env)
     assert "tried egl" in str(exc.value)
+
+
+def test_sigterm_during_the_render_leaves_a_playable_video_and_exit_130(tmp_path):
+    import signal
+    import time
+
+    backend = _any_backend()
+    toml = tmp_path / "low.toml"
+    toml.write_text(LOW_GAINS_TOML)
+    out = tmp_path / "v.mp4"
+    env = dict(os.environ)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bws_mj.cli", "render", "--plant", "lumped", "--params", str(toml),
+         "--control-rate", "5000", "--duration", "20", "--log-rate", "30", "--width", "160",
+         "--height", "120", "--fps", "30", "--backend", backend, "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    try:
+        t_end = time.monotonic() + 60
+        while time.monotonic() < t_end and proc.poll() is None:
+            if out.exists():  # the render phase has begun (the MP4 opens with it)
+                time.sleep(0.5)
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    frames, info = _decode(out)
+    metrics = json.loads((sidecar_dir(out) / "metrics.json").read_text())
+    r = metrics["render"]
+    assert r["ended"] == "interrupted"
+    assert 0 < len(frames) == r["frames"] < r["frames_planned"] == 600
+    assert info["duration_s"] == pytest.approx(len(frames) / 30.0)
