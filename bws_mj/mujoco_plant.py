@@ -82,7 +82,8 @@ PCFG_SIZE = 31
 
 (S_K, S_J, S_Z0, S_Z1, S_ZD, S_ZDD, S_U, S_DIV, S_KDIV, S_K1, S_HAVEPREV) = range(11)
 S_PREV = 11  # previous measurement (4) for the one-sample delay
-PST_SIZE = 15
+S_ZP = 15  # torso motion z_p, z_p', z_p'' at t = k T (3), computed when period k - 1 ended
+PST_SIZE = 18
 
 # ---- run parameters (float array shared with the callback) -----------------------------
 R_DT, R_WIN0, R_WIN1, R_LOG_EVERY = range(4)
@@ -238,7 +239,9 @@ def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run, scratch,
         m4 = scratch[13:17]
         extra = scratch[17:20]
         zp1 = scratch[20:23]
-        torso(t, sv, zp)
+        zp[0] = pstate[S_ZP]  # = torso(k * dt), as the loop evaluates it
+        zp[1] = pstate[S_ZP + 1]
+        zp[2] = pstate[S_ZP + 2]
         reference(t, sv, ref)
         plant_measure(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zp, k, m4)
         meas[0] = m4[0]
@@ -272,6 +275,9 @@ def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run, scratch,
         k += 1
         torso(k * dt, sv, zp)
         znext = zp[0]
+        pstate[S_ZP] = zp[0]
+        pstate[S_ZP + 1] = zp[1]
+        pstate[S_ZP + 2] = zp[2]
         pstate[S_K] = k
     else:
         znext = z0 + (z1 - z0) * j / nsub
@@ -570,9 +576,10 @@ class MujocoPlant:
         if k0 != self._k:
             raise ScenarioError(f"run_chunk starts at period {k0}, but the plant is at period {self._k}")
         m, d, pc, ps = self.model, self.data, self.pcfg, self.pstate
-        if pc[P_COMPLIANT] == 0.0:  # the torso of t = k0 dt, as measure() would set it
-            zp = np.zeros(3)
-            torso(k0 * dt, sv, zp)
+        zp = np.zeros(3)
+        torso(k0 * dt, sv, zp)  # the torso of t = k0 dt, as the loop evaluates it
+        ps[S_ZP : S_ZP + 3] = zp
+        if pc[P_COMPLIANT] == 0.0:  # placed as measure() would place it
             d.mocap_pos.reshape(-1)[int(pc[I_MOCAPZ])] = pc[P_ZNOM] + zp[0]
         ps[S_K] = k0
         ps[S_J] = 0
