@@ -32,7 +32,8 @@ CONTROL_RATE_HZ = 5000.0
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--plant", default=None, help="default: mujoco if built, else lumped")
     ap.add_argument("--backend", default=None)
     ap.add_argument("--width", type=int, default=640)
@@ -65,9 +66,11 @@ def main(argv: list[str] | None = None) -> int:
             runs.append({
                 "total_s": total, "sim_s": st["simulation_wall_s"], "render_s": st["render_wall_s"],
                 "fps": st["frames_per_s"], "frames": n,
-                **{k2: 1e3 * st[k2] / n for k2 in ("draw_s", "wait_s", "overlay_s", "encode_s", "mcap_s")},
+                **{k2: 1e3 * st[k2] / n
+                   for k2 in ("draw_s", "wait_s", "overlay_s", "encode_s", "mcap_s")},
             })
-            print(f"run {k + 1}: {n} frames, {st['frames_per_s']:.1f} frames/s, total {total:.2f} s",
+            print(f"run {k + 1}: {n} frames, {st['frames_per_s']:.1f} frames/s, "
+                  f"total {total:.2f} s",
                   file=sys.stderr)
     med = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
     other = med["total_s"] - med["sim_s"] - med["render_s"]

@@ -72,7 +72,7 @@ class RenderSettings:
     ``width``/``height`` [px] (even, for yuv420p), ``fps`` [frames per s of video],
     ``speed`` (simulated s per s of video), ``camera`` (a camera of the scene, "free", or
     None for the scene's first camera), ``backend`` ("egl", "osmesa", or None: egl, then
-    osmesa), ``high_quality`` (shadows, reflections and 4x multisampling: several times
+    osmesa), ``high_quality`` (shadows, reflections and 4x multisampling: about 10x
     slower in software GL), ``crf``/``preset`` of libx264.
     """
 
@@ -92,7 +92,9 @@ class RenderSettings:
             if isinstance(v, bool) or not isinstance(v, int):
                 raise BwsError(f"--{name} must be an integer number of pixels, got {v!r}")
             if not MIN_SIZE_PX <= v <= MAX_SIZE_PX:
-                raise BwsError(f"--{name} must be between {MIN_SIZE_PX} and {MAX_SIZE_PX} px, got {v}")
+                raise BwsError(
+                    f"--{name} must be between {MIN_SIZE_PX} and {MAX_SIZE_PX} px, got {v}"
+                )
             if v % 2:
                 raise BwsError(
                     f"--{name} must be even (H.264 in yuv420p halves the colour resolution), "
@@ -134,7 +136,9 @@ def check_out_path(out_mp4: Path) -> Path:
     try:
         out_mp4.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise BwsError(f"cannot create the folder of --out {str(out_mp4)!r}: {exc.strerror}") from None
+        raise BwsError(
+            f"cannot create the folder of --out {str(out_mp4)!r}: {exc.strerror}"
+        ) from None
     return out_mp4
 
 
@@ -529,7 +533,8 @@ class Mp4Writer:
     """
 
     def __init__(self, path: Path, width: int, height: int, rate: Fraction, *, crf: int = 23,
-                 preset: str = "veryfast", keyframe_interval_s: float = KEYFRAME_INTERVAL_S) -> None:
+                 preset: str = "veryfast",
+                 keyframe_interval_s: float = KEYFRAME_INTERVAL_S) -> None:
         import av
 
         self.path = Path(path)
@@ -662,7 +667,8 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
             return
         t0 = time.perf_counter()
         for ef in frames:
-            logger.log_video_frame(float(t_frame[ef.index]), ef.data, frame_id=frame_id, format="h264")
+            logger.log_video_frame(float(t_frame[ef.index]), ef.data, frame_id=frame_id,
+                                   format="h264")
         times["mcap_s"] += time.perf_counter() - t0
 
     def ask(i: int) -> None:
@@ -725,8 +731,10 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
         "fps": float(settings.frame_rate),
         "speed": settings.speed,
         "video_duration_s": done / float(settings.frame_rate),
-        "max_frame_time_error_s": float(np.max(np.abs(t_frame - np.arange(n) * settings.frame_period_sim_s)))
-        if n else 0.0,
+        "max_frame_time_error_s": (
+            float(np.max(np.abs(t_frame - np.arange(n) * settings.frame_period_sim_s)))
+            if n else 0.0
+        ),
         "camera": settings.camera,
         "backend": worker.backend,
         "gl_renderer": worker.info.get("gl_renderer", ""),

@@ -63,7 +63,8 @@ class Scene:
                 "parent_frame_id": "world",
                 "child_frame_id": name,
                 "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-                "rotation": {"x": float(q[1]), "y": float(q[2]), "z": float(q[3]), "w": float(q[0])},
+                "rotation": {"x": float(q[1]), "y": float(q[2]), "z": float(q[3]),
+                             "w": float(q[0])},
             })
         return out
 

@@ -302,7 +302,8 @@ def test_two_second_render_decodes_to_the_expected_video(tmp_path, backend):
 
         with open(side / "run.mcap", "rb") as fh:
             summ = make_reader(fh).get_summary()
-        counts = {c.topic: summ.statistics.channel_message_counts[i] for i, c in summ.channels.items()}
+        stats = summ.statistics.channel_message_counts
+        counts = {c.topic: stats[i] for i, c in summ.channels.items()}
         schemas = {c.topic: summ.schemas[c.schema_id].name for c in summ.channels.values()}
         assert counts["/bws/video"] == 20
         assert schemas["/bws/video"] == "foxglove.CompressedVideo"

@@ -26,25 +26,32 @@ def _int(text: str) -> int:
     try:
         return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer number of pixels, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"expected an integer number of pixels, got {text!r}"
+        ) from None
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("render", help="render a run of the multibody model to an MP4",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_scenario_args(p, default_plant="mujoco")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.mp4", help="video file to write")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mp4",
+                   help="video file to write")
     p.add_argument("--backend", choices=BACKENDS, default=None,
                    help="OpenGL backend (default: egl, then osmesa)")
-    p.add_argument("--fps", type=positive_float, default=30.0, help="video frame rate (default %(default)s)")
-    p.add_argument("--width", type=_int, default=1280, metavar="PX", help="even (default %(default)s)")
-    p.add_argument("--height", type=_int, default=720, metavar="PX", help="even (default %(default)s)")
+    p.add_argument("--fps", type=positive_float, default=30.0,
+                   help="video frame rate (default %(default)s)")
+    p.add_argument("--width", type=_int, default=1280, metavar="PX",
+                   help="even (default %(default)s)")
+    p.add_argument("--height", type=_int, default=720, metavar="PX",
+                   help="even (default %(default)s)")
     p.add_argument("--camera", default=None, metavar="NAME",
                    help="a camera of the scene, or 'free' (default: the scene's first camera)")
     p.add_argument("--speed", type=positive_float, default=1.0,
                    help="simulated seconds per second of video (default %(default)s)")
     p.add_argument("--high-quality", action="store_true",
-                   help="shadows, reflections and 4x multisampling (several times slower in software GL)")
+                   help="shadows, reflections and 4x multisampling "
+                   "(about 10x slower in software GL)")
     p.add_argument("--no-mcap", action="store_true", help="do not write FILE.d/run.mcap")
     p.set_defaults(run=run)
 
@@ -65,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     m = result.metrics
     print(
         f"{m['ended']}: {m['controller']} on {m['plant']}, {m['simulated_s']:.3f} s at "
-        f"{m['control_rate_hz']:g} Hz (wall {m['wall_time_s']:.2f} s); video {stats['frames']} frames "
+        f"{m['control_rate_hz']:g} Hz (wall {m['wall_time_s']:.2f} s); "
+        f"video {stats['frames']} frames "
         f"{stats['width_px']}x{stats['height_px']} at {stats['fps']:g} fps, "
         f"{stats['video_duration_s']:.3f} s, {stats['frames_per_s']:.1f} frames/s "
         f"({stats['backend']}: {stats['gl_renderer']}) -> {args.out} (+ {stats['sidecar_dir']})"
