@@ -4,7 +4,9 @@ Target (issue 6): logging a 20 s scenario at 1 kHz adds <= 25 % to the run time.
 alternate (plain, logged, plain, logged, ...) so that load on a shared machine hits both
 alike; the medians of wall-clock and of process CPU time are reported (CPU time is the
 steadier figure where other jobs share the cores). The logged run includes opening the
-file, the metadata (one `git` call), every message, the metrics and the summary.
+file, the metadata (two `git` calls), every message, the metrics and the summary. A third
+figure, "logger cpu", times the logger alone on the rows of the same run: the work the
+logging adds, without the noise of the difference of two run times.
 
     .venv/bin/python benchmarks/bench_mcap.py [--runs 5] [--duration 20] [--controller adaptive]
 """
@@ -61,7 +63,30 @@ def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, 
             )
             logger.finish(r)
 
-    p_wall, p_cpu, l_wall, l_cpu = [], [], [], []
+    batches: list = []
+    result = simulate(
+        params,
+        scenario,
+        controller,
+        log_rate_hz=log_rate_hz,
+        progress=False,
+        on_rows=lambda rows: batches.append(rows.copy()),
+    )
+
+    def logger_only() -> None:  # the same rows and metrics, without the simulation
+        with RunLogger(
+            path,
+            params=params,
+            scenario=scenario,
+            controller=controller,
+            plant="lumped",
+            argv=sys.argv,
+        ) as logger:
+            for rows in batches:
+                logger.on_rows(rows)
+            logger.finish(result)
+
+    p_wall, p_cpu, l_wall, l_cpu, o_cpu = [], [], [], [], []
     for _ in range(runs):
         w, c = _timed(plain)
         p_wall.append(w)
@@ -69,6 +94,7 @@ def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, 
         w, c = _timed(logged)
         l_wall.append(w)
         l_cpu.append(c)
+        o_cpu.append(_timed(logger_only)[1])
     med = statistics.median
     size = path.stat().st_size
     res = {
@@ -82,10 +108,15 @@ def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, 
         "plain_cpu_s": med(p_cpu),
         "logged_cpu_s": med(l_cpu),
         "overhead_cpu_pct": 100.0 * (med(l_cpu) - med(p_cpu)) / med(p_cpu),
+        "logger_only_cpu_s": med(o_cpu),
+        "logger_only_pct_of_plain_cpu": 100.0 * med(o_cpu) / med(p_cpu),
         "file_bytes": size,
         "bytes_per_sim_s": size / duration_s,
         "all_plain_wall_s": p_wall,
         "all_logged_wall_s": l_wall,
+        "all_plain_cpu_s": p_cpu,
+        "all_logged_cpu_s": l_cpu,
+        "all_logger_only_cpu_s": o_cpu,
     }
     return res
 
@@ -119,14 +150,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"{'controller':12s} {'plain s':>8s} {'logged s':>9s} {'overhead':>9s} "
-        f"{'plain cpu':>10s} {'logged cpu':>11s} {'overhead':>9s} {'MB':>6s} {'kB/sim s':>9s}"
+        f"{'plain cpu':>10s} {'logged cpu':>11s} {'overhead':>9s} {'logger cpu':>11s} "
+        f"{'MB':>6s} {'kB/sim s':>9s}"
     )
     for r in results:
         print(
             f"{r['controller']:12s} {r['plain_wall_s']:8.3f} {r['logged_wall_s']:9.3f} "
             f"{r['overhead_wall_pct']:8.1f}% {r['plain_cpu_s']:10.3f} {r['logged_cpu_s']:11.3f} "
-            f"{r['overhead_cpu_pct']:8.1f}% {r['file_bytes'] / 1e6:6.2f} {r['bytes_per_sim_s'] / 1e3:9.1f}"
+            f"{r['overhead_cpu_pct']:8.1f}% {r['logger_only_cpu_s']:6.3f} ({r['logger_only_pct_of_plain_cpu']:.0f}%)"
+            f" {r['file_bytes'] / 1e6:6.2f} {r['bytes_per_sim_s'] / 1e3:9.1f}"
         )
+    print(
+        "logger cpu: the logger alone on the same rows (open, messages, metrics, close), "
+        "and its share of the plain run's CPU time"
+    )
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
     return 0
