@@ -32,10 +32,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Self
 
 import numpy as np
 
@@ -153,7 +154,7 @@ def frame_rows(t_s: np.ndarray, settings: RenderSettings) -> np.ndarray:
     if t_s.size == 0:
         return np.zeros(0, dtype=np.int64)
     period = settings.frame_period_sim_s
-    n = int(math.floor(t_s[-1] / period + 1e-6)) + 1
+    n = math.floor(t_s[-1] / period + 1e-6) + 1
     target = np.arange(n) * period
     j = np.searchsorted(t_s, target)
     j = np.clip(j, 1, t_s.size - 1) if t_s.size > 1 else np.zeros(n, dtype=np.int64)
@@ -174,9 +175,15 @@ class RenderWorker:
     frame (H, W, 3) uint8. Requests are answered in order, so several may be in flight.
     """
 
-    def __init__(self, params: ParamSet, settings: RenderSettings, backend: str, *,
-                 effects: dict[str, Any] | None = None,
-                 env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        params: ParamSet,
+        settings: RenderSettings,
+        backend: str,
+        *,
+        effects: dict[str, Any] | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.params = params
         self.effects = dict(effects or {})
         self.settings = settings
@@ -201,15 +208,21 @@ class RenderWorker:
         env = dict(os.environ if self.env is None else self.env)
         env["MUJOCO_GL"] = self.backend
         env["PYOPENGL_PLATFORM"] = self.backend
-        self._stderr = tempfile.TemporaryFile()
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 - closed by close()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "bws_mj.render_worker", self.backend],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            env=env,
         )
         cfg = {
-            "params": self.params.to_dict(), "effects": self.effects,
-            "width": self.settings.width, "height": self.settings.height,
-            "camera": self.settings.camera, "high_quality": self.settings.high_quality,
+            "params": self.params.to_dict(),
+            "effects": self.effects,
+            "width": self.settings.width,
+            "height": self.settings.height,
+            "camera": self.settings.camera,
+            "high_quality": self.settings.high_quality,
         }
         assert self.proc.stdin is not None
         try:
@@ -283,12 +296,12 @@ class RenderWorker:
             self._stderr.close()
             self._stderr = None
 
-    def __enter__(self) -> "RenderWorker":
+    def __enter__(self) -> Self:
         if self.proc is None:
             self.start()
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def _stderr_tail(self, n: int = 600) -> str:
@@ -314,8 +327,14 @@ class WorkerLauncher:
     install one. :meth:`close` ends a worker that was launched but not waited for.
     """
 
-    def __init__(self, params: ParamSet, settings: RenderSettings, *,
-                 effects: dict[str, Any] | None = None, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        params: ParamSet,
+        settings: RenderSettings,
+        *,
+        effects: dict[str, Any] | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.backends = [settings.backend] if settings.backend else list(BACKENDS)
         self._make = lambda b: RenderWorker(params, settings, b, effects=effects, env=env)
         self._first: RenderWorker | None = self._make(self.backends[0])
@@ -337,7 +356,8 @@ class WorkerLauncher:
                 errors.append(str(exc))
         raise BackendError(
             f"no OpenGL backend for offscreen rendering works (tried {', '.join(self.backends)}): "
-            + "; ".join(errors) + f". To render, {INSTALL_HINT}"
+            + "; ".join(errors)
+            + f". To render, {INSTALL_HINT}"
         )
 
     def close(self) -> None:
@@ -346,9 +366,13 @@ class WorkerLauncher:
             self._first = None
 
 
-def open_worker(params: ParamSet, settings: RenderSettings, *,
-                effects: dict[str, Any] | None = None,
-                env: dict[str, str] | None = None) -> RenderWorker:
+def open_worker(
+    params: ParamSet,
+    settings: RenderSettings,
+    *,
+    effects: dict[str, Any] | None = None,
+    env: dict[str, str] | None = None,
+) -> RenderWorker:
     """Returns a started worker on ``settings.backend``, or on the first of egl, osmesa that works.
 
     Raises BackendError naming every backend tried, why each failed and how to install one.
@@ -376,8 +400,17 @@ class Overlay:
     force axis is fixed over the run (from the logged set and actual forces).
     """
 
-    def __init__(self, data: np.ndarray, columns: Sequence[str], width: int, height: int, *,
-                 label: str = "", ended: str = "completed", speed: float = 1.0) -> None:
+    def __init__(
+        self,
+        data: np.ndarray,
+        columns: Sequence[str],
+        width: int,
+        height: int,
+        *,
+        label: str = "",
+        ended: str = "completed",
+        speed: float = 1.0,
+    ) -> None:
         self.data = data
         self.col = {c: i for i, c in enumerate(columns)}
         self.width, self.height = width, height
@@ -419,8 +452,12 @@ class Overlay:
         pad = max(3, self.width // 160)
         # Text panel (bottom left, above the label: the mechanism is at the top of the
         # scene cameras): darken, then write.
-        lines = [f"t  {t:8.3f} s" + (f"   x{self.speed:g}" if self.speed != 1.0 else ""),
-                 f"F set {fr:8.1f} N", f"F     {f:8.1f} N", f"torque {u:7.3f} N m"]
+        lines = [
+            f"t  {t:8.3f} s" + (f"   x{self.speed:g}" if self.speed != 1.0 else ""),
+            f"F set {fr:8.1f} N",
+            f"F     {f:8.1f} N",
+            f"torque {u:7.3f} N m",
+        ]
         tw = min(self.width // 2, int(self.font.getlength("torque -00.000 N m  x0.25")) + 2 * pad)
         th = self.line_h * len(lines) + 2 * pad
         y_label = self.height - self.label_h - pad
@@ -497,16 +534,23 @@ class Overlay:
             elif len(pts) == 2:
                 d.point(pts, fill=color)
         x = m
-        for text, color in ((f"rope force [N], last {PLOT_WINDOW_S:g} s: ", (220, 220, 220)),
-                            ("set ", (120, 220, 255)), ("actual", (255, 220, 60))):
+        for text, color in (
+            (f"rope force [N], last {PLOT_WINDOW_S:g} s: ", (220, 220, 220)),
+            ("set ", (120, 220, 255)),
+            ("actual", (255, 220, 60)),
+        ):
             d.text((x, m), text, font=self.small, fill=color)
             x += int(self.small.getlength(text))
         for v, y in ((hi, top), (0.0, y_zero - self.label_h)):
             if v == 0.0 and not top + self.label_h <= y:
                 continue
             text = f"{v:.0f}"
-            d.text((pw - m - self.small.getlength(text), y), text, font=self.small,
-                   fill=(160, 160, 160))
+            d.text(
+                (pw - m - self.small.getlength(text), y),
+                text,
+                font=self.small,
+                fill=(160, 160, 160),
+            )
         patch[...] = np.asarray(im)
 
 
@@ -532,9 +576,17 @@ class Mp4Writer:
     encoder and closes the file, which is then playable whatever happened.
     """
 
-    def __init__(self, path: Path, width: int, height: int, rate: Fraction, *, crf: int = 23,
-                 preset: str = "veryfast",
-                 keyframe_interval_s: float = KEYFRAME_INTERVAL_S) -> None:
+    def __init__(
+        self,
+        path: Path,
+        width: int,
+        height: int,
+        rate: Fraction,
+        *,
+        crf: int = 23,
+        preset: str = "veryfast",
+        keyframe_interval_s: float = KEYFRAME_INTERVAL_S,
+    ) -> None:
         import av
 
         self.path = Path(path)
@@ -583,10 +635,10 @@ class Mp4Writer:
             self.container.mux(p)
         return out
 
-    def __enter__(self) -> "Mp4Writer":
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
@@ -635,8 +687,16 @@ def _poses(data: np.ndarray, columns: Sequence[str]) -> np.ndarray:
     return poses
 
 
-def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: RenderWorker, *,
-                 scene: Any = None, logger: Any = None, label: str = "") -> dict[str, Any]:
+def render_video(
+    result: Any,
+    out_mp4: Path,
+    settings: RenderSettings,
+    worker: RenderWorker,
+    *,
+    scene: Any = None,
+    logger: Any = None,
+    label: str = "",
+) -> dict[str, Any]:
     """Writes the MP4 of a run (``result``: a :class:`bws_mj.loop.RunResult`); returns statistics.
 
     With ``logger`` (a RunLogger) each frame also goes to MCAP as video and, with
@@ -649,8 +709,19 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
     poses = _poses(data, cols) if len(data) else np.zeros((0, 4))
     force = data[:, list(cols).index("force_N")] if len(data) else np.zeros(0)
     ended = result.metrics.get("ended", "completed")
-    overlay = Overlay(data, cols, settings.width, settings.height, label=label, ended=ended,
-                      speed=settings.speed) if len(data) else None
+    overlay = (
+        Overlay(
+            data,
+            cols,
+            settings.width,
+            settings.height,
+            label=label,
+            ended=ended,
+            speed=settings.speed,
+        )
+        if len(data)
+        else None
+    )
     log_video = logger is not None and hasattr(logger, "log_video_frame")
     log_tf = logger is not None and scene is not None and hasattr(logger, "log_frame_transforms")
     frame_id = settings.camera or "camera"
@@ -667,8 +738,9 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
             return
         t0 = time.perf_counter()
         for ef in frames:
-            logger.log_video_frame(float(t_frame[ef.index]), ef.data, frame_id=frame_id,
-                                   format="h264")
+            logger.log_video_frame(
+                float(t_frame[ef.index]), ef.data, frame_id=frame_id, format="h264"
+            )
         times["mcap_s"] += time.perf_counter() - t0
 
     def ask(i: int) -> None:
@@ -733,7 +805,8 @@ def render_video(result: Any, out_mp4: Path, settings: RenderSettings, worker: R
         "video_duration_s": done / float(settings.frame_rate),
         "max_frame_time_error_s": (
             float(np.max(np.abs(t_frame - np.arange(n) * settings.frame_period_sim_s)))
-            if n else 0.0
+            if n
+            else 0.0
         ),
         "camera": settings.camera,
         "backend": worker.backend,
@@ -811,17 +884,31 @@ def render_scenario(
             except ModuleNotFoundError:
                 RunLogger = None  # type: ignore[assignment,misc]
             if RunLogger is not None:
-                logger = RunLogger(side / "run.mcap", params=params, scenario=scenario,
-                                   controller=controller, plant=plant, plant_options=opts,
-                                   argv=list(argv or []))
+                logger = RunLogger(
+                    side / "run.mcap",
+                    params=params,
+                    scenario=scenario,
+                    controller=controller,
+                    plant=plant,
+                    plant_options=opts,
+                    argv=list(argv or []),
+                )
         with logger if logger is not None else contextlib.nullcontext():
-            result = simulate(params, scenario, controller, plant=plant,
-                              control_rate_hz=control_rate_hz, log_rate_hz=log_rate,
-                              plant_options=opts, progress=progress,
-                              on_rows=logger.on_rows if logger is not None else None)
+            result = simulate(
+                params,
+                scenario,
+                controller,
+                plant=plant,
+                control_rate_hz=control_rate_hz,
+                log_rate_hz=log_rate,
+                plant_options=opts,
+                progress=progress,
+                on_rows=logger.on_rows if logger is not None else None,
+            )
             label = f"{label} | {result.metrics['control_rate_hz']:g} Hz"
-            stats = render_video(result, out_mp4, settings, worker, scene=scene, logger=logger,
-                                 label=label)
+            stats = render_video(
+                result, out_mp4, settings, worker, scene=scene, logger=logger, label=label
+            )
             stats["simulation_wall_s"] = result.metrics.get("wall_time_s")
             stats["sidecar_dir"] = str(side)
             result.metrics["render"] = stats

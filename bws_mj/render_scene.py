@@ -10,8 +10,9 @@ backend first); :func:`load_scene` does.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -59,13 +60,19 @@ class Scene:
                 continue
             p = self.data.xpos[i]
             q = self.data.xquat[i]
-            out.append({
-                "parent_frame_id": "world",
-                "child_frame_id": name,
-                "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-                "rotation": {"x": float(q[1]), "y": float(q[2]), "z": float(q[3]),
-                             "w": float(q[0])},
-            })
+            out.append(
+                {
+                    "parent_frame_id": "world",
+                    "child_frame_id": name,
+                    "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+                    "rotation": {
+                        "x": float(q[1]),
+                        "y": float(q[2]),
+                        "z": float(q[3]),
+                        "w": float(q[0]),
+                    },
+                }
+            )
         return out
 
 
@@ -83,8 +90,9 @@ def load_scene(params: ParamSet, *, effects: dict[str, Any] | None = None) -> Sc
     model = mujoco_plant.scene_model(params, **eff)
     data = mujoco.MjData(model)
 
-    def replay(motor_angle_rad: float, trolley1_x_m: float, trolley2_x_m: float,
-               torso_z_m: float) -> None:
+    def replay(
+        motor_angle_rad: float, trolley1_x_m: float, trolley2_x_m: float, torso_z_m: float
+    ) -> None:
         mujoco_plant.replay_pose(data, motor_angle_rad, trolley1_x_m, trolley2_x_m, torso_z_m)
 
     rope_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_TENDON, ROPE_TENDON)

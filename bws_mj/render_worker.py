@@ -68,8 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = json.loads(line)
     width, height = int(cfg["width"]), int(cfg["height"])
 
-    try:
-        import mujoco  # noqa: F401 - imports the backend's GL bindings: fails without them
+    try:  # mujoco imports the backend's GL bindings now: a missing library fails here
+        import mujoco
     except Exception as exc:  # noqa: BLE001 - any failure here is the backend's
         reply({"ok": False, "kind": "backend", "error": f"{type(exc).__name__}: {exc}"})
         return 2
@@ -99,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             from OpenGL import GL
 
             gl_renderer = (GL.glGetString(GL.GL_RENDERER) or b"").decode(errors="replace")
-        except Exception:  # noqa: BLE001 - the name is informative only
-            pass
+        except Exception as exc:  # noqa: BLE001 - the name is informative only
+            gl_renderer = f"unknown ({type(exc).__name__})"
     except Exception as exc:  # noqa: BLE001 - any failure to get a context is the backend's
         reply({"ok": False, "kind": "backend", "error": f"{type(exc).__name__}: {exc}"})
         return 2

@@ -61,16 +61,19 @@ def _any_backend() -> str:
 def _decode(path: Path) -> tuple[list[np.ndarray], Any]:
     with av.open(str(path)) as c:
         s = c.streams.video[0]
-        info = {"duration_s": float(s.duration * s.time_base), "rate": s.average_rate,
-                "width": s.codec_context.width, "height": s.codec_context.height,
-                "codec": s.codec_context.name}
+        info = {
+            "duration_s": float(s.duration * s.time_base),
+            "rate": s.average_rate,
+            "width": s.codec_context.width,
+            "height": s.codec_context.height,
+            "codec": s.codec_context.name,
+        }
         frames, types = [], []
         for f in c.decode(video=0):
             frames.append(f.to_ndarray(format="rgb24"))
             types.append(f.pict_type.name if hasattr(f.pict_type, "name") else str(f.pict_type))
         info["pict_types"] = types
     return frames, info
-
 
 
 # --- settings and timing (no OpenGL) ---------------------------------------------------
@@ -230,8 +233,20 @@ def test_overlay_marks_the_last_frame_of_a_diverged_run():
 def _cli(tmp_path: Path, *extra: str) -> int:
     toml = tmp_path / "low.toml"
     toml.write_text(LOW_GAINS_TOML)
-    return cli.main(["render", "--plant", "lumped", "--params", str(toml), "--control-rate",
-                     "5000", "--duration", "0.2", *extra])
+    return cli.main(
+        [
+            "render",
+            "--plant",
+            "lumped",
+            "--params",
+            str(toml),
+            "--control-rate",
+            "5000",
+            "--duration",
+            "0.2",
+            *extra,
+        ]
+    )
 
 
 @pytest.mark.parametrize(
@@ -261,8 +276,12 @@ def test_worker_frames_follow_the_pose_and_repeat_exactly():
     s = RenderSettings(width=160, height=120, backend=backend)
     with open_worker(ParamSet(), s) as w:
         frames = []
-        for pose, slack in (([0.0, 0.0, 0.0, 0.0], False), ([40.0, 0.03, 0.05, 0.1], False),
-                            ([0.0, 0.0, 0.0, 0.0], False), ([0.0, 0.0, 0.0, 0.0], True)):
+        for pose, slack in (
+            ([0.0, 0.0, 0.0, 0.0], False),
+            ([40.0, 0.03, 0.05, 0.1], False),
+            ([0.0, 0.0, 0.0, 0.0], False),
+            ([0.0, 0.0, 0.0, 0.0], True),
+        ):
             buf = np.empty((120, 160, 3), np.uint8)
             w.request(pose, slack)
             assert w.receive(buf) > 0.0
@@ -280,9 +299,26 @@ def test_two_second_render_decodes_to_the_expected_video(tmp_path, backend):
     toml = tmp_path / "low.toml"
     toml.write_text(LOW_GAINS_TOML)
     out = tmp_path / "v.mp4"
-    p = run_bws("render", "--params", str(toml), "--control-rate", "5000",  # MuJoCo plant
-                "--duration", "2", "--width", "320", "--height", "240", "--fps", "10",
-                "--backend", backend, "--out", str(out), timeout=120)
+    p = run_bws(
+        "render",
+        "--params",
+        str(toml),
+        "--control-rate",
+        "5000",  # MuJoCo plant
+        "--duration",
+        "2",
+        "--width",
+        "320",
+        "--height",
+        "240",
+        "--fps",
+        "10",
+        "--backend",
+        backend,
+        "--out",
+        str(out),
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     frames, info = _decode(out)
     assert len(frames) == 20
@@ -320,10 +356,31 @@ def test_no_working_backend_exits_2_naming_the_backends_and_how_to_install(tmp_p
     env = dict(os.environ, LD_LIBRARY_PATH=str(fake))
     env.pop("MUJOCO_GL", None)
     p = subprocess.run(
-        [sys.executable, "-m", "bws_mj.cli", "render", "--plant", "lumped", "--params", str(toml),
-         "--control-rate", "5000", "--duration", "0.2", "--width", "64", "--height", "48",
-         "--out", str(tmp_path / "v.mp4")],
-        capture_output=True, text=True, env=env, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "bws_mj.cli",
+            "render",
+            "--plant",
+            "lumped",
+            "--params",
+            str(toml),
+            "--control-rate",
+            "5000",
+            "--duration",
+            "0.2",
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--out",
+            str(tmp_path / "v.mp4"),
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
     )
     assert p.returncode == 2, p.stderr
     assert "Traceback" not in p.stderr
@@ -353,10 +410,36 @@ def test_sigterm_during_the_render_leaves_a_playable_video_and_exit_130(tmp_path
     out = tmp_path / "v.mp4"
     env = dict(os.environ)
     proc = subprocess.Popen(
-        [sys.executable, "-m", "bws_mj.cli", "render", "--plant", "lumped", "--params", str(toml),
-         "--control-rate", "5000", "--duration", "20", "--log-rate", "30", "--width", "160",
-         "--height", "120", "--fps", "30", "--backend", backend, "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            sys.executable,
+            "-m",
+            "bws_mj.cli",
+            "render",
+            "--plant",
+            "lumped",
+            "--params",
+            str(toml),
+            "--control-rate",
+            "5000",
+            "--duration",
+            "20",
+            "--log-rate",
+            "30",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--fps",
+            "30",
+            "--backend",
+            backend,
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     try:
         t_end = time.monotonic() + 60

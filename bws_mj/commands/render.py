@@ -32,26 +32,48 @@ def _int(text: str) -> int:
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("render", help="render a run of the multibody model to an MP4",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "render",
+        help="render a run of the multibody model to an MP4",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_scenario_args(p, default_plant="mujoco")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.mp4",
-                   help="video file to write")
-    p.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="OpenGL backend (default: egl, then osmesa)")
-    p.add_argument("--fps", type=positive_float, default=30.0,
-                   help="video frame rate (default %(default)s)")
-    p.add_argument("--width", type=_int, default=1280, metavar="PX",
-                   help="even (default %(default)s)")
-    p.add_argument("--height", type=_int, default=720, metavar="PX",
-                   help="even (default %(default)s)")
-    p.add_argument("--camera", default=None, metavar="NAME",
-                   help="a camera of the scene, or 'free' (default: the scene's first camera)")
-    p.add_argument("--speed", type=positive_float, default=1.0,
-                   help="simulated seconds per second of video (default %(default)s)")
-    p.add_argument("--high-quality", action="store_true",
-                   help="shadows, reflections and 4x multisampling "
-                   "(about 10x slower in software GL)")
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="FILE.mp4", help="video file to write"
+    )
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default=None,
+        help="OpenGL backend (default: egl, then osmesa)",
+    )
+    p.add_argument(
+        "--fps", type=positive_float, default=30.0, help="video frame rate (default %(default)s)"
+    )
+    p.add_argument(
+        "--width", type=_int, default=1280, metavar="PX", help="even (default %(default)s)"
+    )
+    p.add_argument(
+        "--height", type=_int, default=720, metavar="PX", help="even (default %(default)s)"
+    )
+    p.add_argument(
+        "--camera",
+        default=None,
+        metavar="NAME",
+        help="a camera of the scene, or 'free' (default: the scene's first camera)",
+    )
+    p.add_argument(
+        "--speed",
+        type=positive_float,
+        default=1.0,
+        help="simulated seconds per second of video (default %(default)s)",
+    )
+    p.add_argument(
+        "--high-quality",
+        action="store_true",
+        help="shadows, reflections and 4x multisampling (about 10x slower in software GL)",
+    )
     p.add_argument("--no-mcap", action="store_true", help="do not write FILE.d/run.mcap")
     p.set_defaults(run=run)
 
@@ -59,14 +81,28 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from bws_mj.render import RenderSettings, render_scenario
 
-    settings = RenderSettings(width=args.width, height=args.height, fps=args.fps, speed=args.speed,
-                              camera=args.camera, backend=args.backend,
-                              high_quality=args.high_quality)
+    settings = RenderSettings(
+        width=args.width,
+        height=args.height,
+        fps=args.fps,
+        speed=args.speed,
+        camera=args.camera,
+        backend=args.backend,
+        high_quality=args.high_quality,
+    )
     params, scenario = scenario_from_args(args)
     result, stats = render_scenario(
-        params, scenario, args.controller, out_mp4=args.out, settings=settings, plant=args.plant,
-        control_rate_hz=args.control_rate, log_rate_hz=args.log_rate,
-        plant_options=plant_options_from_args(args), seed=args.seed, mcap=not args.no_mcap,
+        params,
+        scenario,
+        args.controller,
+        out_mp4=args.out,
+        settings=settings,
+        plant=args.plant,
+        control_rate_hz=args.control_rate,
+        log_rate_hz=args.log_rate,
+        plant_options=plant_options_from_args(args),
+        seed=args.seed,
+        mcap=not args.no_mcap,
         argv=sys.argv,
     )
     m = result.metrics
