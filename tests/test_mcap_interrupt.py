@@ -32,7 +32,7 @@ pytestmark = pytest.mark.skipif(
 
 
 def _start_and_stop(
-    out: Path, sig: int, *, min_bytes: int = 400_000
+    out: Path, sig: int, *, min_bytes: int = 400_000, snapshot: Path | None = None
 ) -> subprocess.CompletedProcess:
     """Starts `bws simulate` and sends ``sig`` once its run.mcap holds some flushed chunks."""
     proc = subprocess.Popen(
@@ -57,6 +57,8 @@ def _start_and_stop(
             break
         time.sleep(0.02)
     assert proc.poll() is None, f"the run ended before it could be stopped: {proc.communicate()}"
+    if snapshot is not None:  # what is on disk just before the signal
+        snapshot.write_bytes(mcap.read_bytes())
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
     return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
@@ -101,7 +103,8 @@ def test_sigkill_leaves_every_complete_chunk_readable(tmp_path, capsys):
     from bws_mj import cli
 
     out = tmp_path / "run"
-    proc = _start_and_stop(out, signal.SIGKILL)
+    snap = tmp_path / "before_kill.mcap"
+    proc = _start_and_stop(out, signal.SIGKILL, snapshot=snap)
     assert proc.returncode == -signal.SIGKILL
     path = out / "run.mcap"
     size = path.stat().st_size
@@ -112,8 +115,12 @@ def test_sigkill_leaves_every_complete_chunk_readable(tmp_path, capsys):
     ts = M.read_timeseries(path, recover=True)
     assert not ts.info.complete and ts.metrics is None and ts.info.ended == "unknown"
     _check_rows(ts.data)
-    # What survives: every batch flushed before the kill, >= the bytes we waited for.
-    assert len(ts.data) >= 250 and ts.data[-1, 0] < DURATION_S
+    # What survives: every batch flushed before the kill (all that a copy taken just
+    # before it holds, and more), at least the bytes waited for.
+    before = M.read_timeseries(snap, recover=True)
+    assert len(before.data) >= 250
+    assert len(ts.data) >= len(before.data) and ts.data[-1, 0] < DURATION_S
+    np.testing.assert_array_equal(ts.data[: len(before.data)], before.data)
     assert ts.info.chunk_count >= 2 and size >= 400_000
     assert set(ts.info.metadata) >= {
         "bws.run",
