@@ -23,6 +23,7 @@ section, ``timeseries.csv``, ``run.mcap``).
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import math
 import os
@@ -36,7 +37,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Self
+from typing import Any, Self, cast
 
 import numpy as np
 
@@ -265,13 +266,14 @@ class RenderWorker:
     def receive(self, out: np.ndarray) -> float:
         """Reads the next frame into ``out`` (H, W, 3) uint8; returns its drawing time [s]."""
         assert self.proc is not None and self.proc.stdout is not None
-        head = self.proc.stdout.read(8)
+        stdout = cast(io.BufferedReader, self.proc.stdout)
+        head = stdout.read(8)
         if len(head) != 8:
             raise self._died()
-        view = memoryview(out).cast("B")
+        view = out.data.cast("B")
         got = 0
         while got < self._frame_bytes:
-            n = self.proc.stdout.readinto(view[got:])
+            n = stdout.readinto(view[got:])
             if not n:
                 raise self._died()
             got += n

@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             renderer.render(out=frame)
             dt = time.perf_counter() - t0
             proto.write(np.float64(dt).tobytes())
-            proto.write(memoryview(frame).cast("B"))
+            proto.write(frame.data.cast("B"))
     except BrokenPipeError:
         return 0
     except Exception as exc:  # noqa: BLE001
