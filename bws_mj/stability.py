@@ -261,6 +261,8 @@ def sampled_map(
         ctrl.cfg[kernel.C_ADAPTIVE] = 0.0
         ctrl.cfg[kernel.C_A : kernel.C_A + 8] = ctrl.initial_estimates()
     extra = list(range(kernel.ST_SIZE, len(ctrl.state)))
+    if getattr(ctrl, "lambda_i_per_s2", None) == 0.0:
+        extra = []  # a force integral with zero gain acts on nothing: the paper's map
     n_c = N_Z + len(extra)
     n = n_c + (4 if measurement_delay else 0)
     ref = np.zeros(3)

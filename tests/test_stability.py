@@ -97,11 +97,9 @@ def test_force_integral_with_zero_gain_is_the_model_based_law():
             .ForceIntegralController(pp, dt, 0.0), 2000.0)
     np.testing.assert_array_equal(a["force_N"], b["force_N"])
     np.testing.assert_array_equal(a["torque_Nm"], b["torque_Nm"])
-    # The paper's map is embedded: the integral adds one eigenvalue exactly at 1.
-    z6 = np.sort_complex(st.sampled_eigenvalues(p, "model-based", 2000.0))
-    z7 = st.sampled_eigenvalues(p, lambda pp, dt: __import__("controllers.force_integral", fromlist=["x"])
-                                .ForceIntegralController(pp, dt, 0.0), 2000.0)
-    assert _match(z6, z7) < 1e-9 and np.min(np.abs(z7 - 1.0)) < 1e-12
+    # With zero gain the sampled map is the paper's own map.
+    fi0 = lambda pp, dt: __import__("controllers.force_integral", fromlist=["x"]).ForceIntegralController(pp, dt, 0.0)  # noqa: E731
+    np.testing.assert_array_equal(st.sampled_map(p, fi0, 2000.0), st.sampled_map(p, "model-based", 2000.0))
 
 
 def test_rate_for_radius_reaches_the_radius(params):
