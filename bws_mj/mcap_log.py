@@ -39,6 +39,7 @@ frames and transforms wait at most ``FLUSH_INTERVAL_S`` of wall time in an open 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import math
 import operator
@@ -91,13 +92,15 @@ _TIME_SCHEMA: dict[str, Any] = {
 
 _FIELD_DOC = {
     "t_s": "simulated time [s]",
-    "force_N": "rope force F_l = theta_p [N] (Eq. 1)",
+    "force_N": "rope force F_l = theta_p [N] (Eq. 1), as the rope carries it",
+    "force_measured_N": "rope force as the controller measured it [N] (sensor noise, quantization, delay)",
     "force_rate_N_per_s": "rope force rate F_l' = theta_p' [N/s]",
     "motor_angle_rad": "motor angle theta_a [rad]",
     "motor_velocity_rad_per_s": "motor velocity theta_a' [rad/s]",
     "torso_z_m": "torso (harness) position z_p as the plant has it [m]",
     "trolley1_x_m": "trolley 1 position x_1 = r theta_a [m]",
     "trolley2_x_m": "trolley 2 position x_w [m]",
+    "force_measured_N": "rope force as the controller measured it [N]",
     "force_ref_N": "set rope force F_d [N] (Eq. 100 or 102)",
     "motor_angle_ref_rad": "virtual set motor angle theta_ad [rad] (integral of A7/A9)",
     "motor_velocity_ref_rad_per_s": "virtual set motor velocity theta_ad' [rad/s] (A7)/(A9)",
@@ -128,7 +131,8 @@ class SeriesChannel:
         if self.topic == TOPIC_STATE:
             props["t_s"] = {"type": "number", "description": _FIELD_DOC["t_s"]}
         for c in self.columns:
-            props[c] = {"type": "number", "description": _FIELD_DOC[c] + "; null if not finite"}
+            doc = _FIELD_DOC.get(c, f"logged column {c} (see bws_mj.loop.LOG_COLUMNS)")
+            props[c] = {"type": "number", "description": doc + "; null if not finite"}
         return {
             "title": self.schema_name,
             "description": self.description,
@@ -144,12 +148,14 @@ SERIES_CHANNELS: tuple[SeriesChannel, ...] = (
         "Measured state of the device",
         (
             "force_N",
+            "force_measured_N",
             "force_rate_N_per_s",
             "motor_angle_rad",
             "motor_velocity_rad_per_s",
             "torso_z_m",
             "trolley1_x_m",
             "trolley2_x_m",
+            "force_measured_N",
         ),
     ),
     SeriesChannel(
@@ -178,6 +184,26 @@ SERIES_CHANNELS: tuple[SeriesChannel, ...] = (
     ),
 )
 SERIES_TOPICS = tuple(c.topic for c in SERIES_CHANNELS)
+
+
+def channels_for(columns: Sequence[str]) -> list[SeriesChannel]:
+    """Returns the time-series channels that carry ``columns`` (a run's logged columns).
+
+    Each channel keeps the columns of its declared ones that are logged; a logged column
+    no channel declares goes on /bws/state, so nothing ``simulate`` logs is dropped. A
+    channel with no column (the estimates of the model-based controller) is left out.
+    """
+    declared = {c for ch in SERIES_CHANNELS for c in ch.columns} | {"t_s"}
+    extra = tuple(c for c in columns if c not in declared)
+    out = []
+    for ch in SERIES_CHANNELS:
+        cols = tuple(c for c in ch.columns if c in columns)
+        if ch.topic == TOPIC_STATE:
+            cols += extra
+        if cols:
+            out.append(dataclasses.replace(ch, columns=cols))
+    return out
+
 
 METRICS_SCHEMA: dict[str, Any] = {
     "title": "bws.Metrics",
@@ -451,9 +477,7 @@ class RunLogger:
         self._used = [log_cols.index(c) for c in self.columns]
         order: list[int] = []  # per row: columns of [timestamp, *LOG_COLUMNS], message by message
         row_tmpl: list[str] = []
-        for ch in SERIES_CHANNELS:
-            if ch.topic == TOPIC_ESTIMATES and not self.adaptive:
-                continue  # the model-based controller has no estimates (a is fixed)
+        for ch in channels_for(self.columns):
             cid = self._register(ch.topic, ch.schema())
             # Simulated time t_s [s] exactly (log_time is it rounded to ns) goes on the state.
             names = (("t_s",) if ch.topic == TOPIC_STATE else ()) + ch.columns
@@ -538,7 +562,7 @@ class RunLogger:
             tmpl = self._batch_tmpl.get(n_rows)
             if tmpl is None:
                 tmpl = self._batch_tmpl[n_rows] = self._row_tmpl * n_rows
-            datas = (tmpl % tuple(aug[:, self._order].ravel().tolist())).encode().split(b"\n")[:-1]
+            blob = (tmpl % tuple(aug[:, self._order].ravel().tolist())).encode()
         else:  # JSON has no NaN or Infinity: those become null
             vals = [
                 [repr(v) if math.isfinite(v) else "null" for v in r]
@@ -549,7 +573,8 @@ class RunLogger:
                 for n, v in zip(ns, vals)
                 for _, tmpl_s, get in self._series
             ]
-        return _Batch(batch_cids, batch_ns, batch_seqs, datas)
+            blob = b"".join(d + b"\n" for d in datas)
+        return _Batch(batch_cids, batch_ns, batch_seqs, blob)
 
     # -- end of the run -----------------------------------------------------------------
     def finish(self, result: Any) -> None:
@@ -764,18 +789,37 @@ _PackedMessageIndex: Any = None
 
 @dataclass
 class _Batch:
-    """Returns messages to write: channel ids, log times [ns], sequences (int64 arrays), JSON."""
+    """Returns messages to write: channel ids, log times [ns], sequences (int64 arrays) and
+    their JSON texts, each ended by a newline (JSON text here never holds one), in ``blob``.
+    """
 
     cids: np.ndarray
     ns: np.ndarray
     seqs: np.ndarray
-    datas: list[bytes]
+    blob: bytes
+
+    def __post_init__(self) -> None:
+        raw = np.frombuffer(self.blob, dtype=np.uint8)
+        newline = raw == 10
+        self.ends = np.flatnonzero(newline)  # where each message's newline is
+        self.lens = np.diff(self.ends, prepend=-1) - 1  # bytes of each message
+        self.data = raw[~newline]  # the messages' bytes, back to back
+        if len(self.ends) != len(self.cids):
+            raise ValueError(f"{len(self.ends)} messages for {len(self.cids)} channel ids")
 
     def __len__(self) -> int:
-        return len(self.datas)
+        return len(self.cids)
+
+    @property
+    def datas(self) -> list[bytes]:
+        """Returns the JSON text of each message."""
+        return self.blob.split(b"\n")[:-1]
 
     def __getitem__(self, s: slice) -> _Batch:
-        return _Batch(self.cids[s], self.ns[s], self.seqs[s], self.datas[s])
+        a, b, _ = s.indices(len(self))
+        lo = 0 if a == 0 else int(self.ends[a - 1]) + 1
+        hi = 0 if b == 0 else int(self.ends[b - 1]) + 1
+        return _Batch(self.cids[a:b], self.ns[a:b], self.seqs[a:b], self.blob[lo : max(lo, hi)])
 
 
 #: A Message record's fixed part: opcode, record length, channel, sequence, log and publish time.
@@ -806,7 +850,7 @@ def _add_messages_bulk(writer: Any, batch: _Batch, chunk_size: int) -> None:
         return
     stats = writer._Writer__statistics
     cb = writer._Writer__chunk_builder
-    lens = np.fromiter(map(len, batch.datas), dtype=np.int64, count=m)
+    lens = batch.lens
     hdr = np.empty(m, dtype=_MESSAGE_HEADER)
     hdr["op"] = _MESSAGE_OPCODE
     hdr["length"] = 22 + lens
@@ -814,34 +858,35 @@ def _add_messages_bulk(writer: Any, batch: _Batch, chunk_size: int) -> None:
     hdr["sequence"] = batch.seqs
     hdr["log_time"] = batch.ns
     hdr["publish_time"] = batch.ns
-    hb = hdr.tobytes()
+    # All records back to back: each 31-byte header, then its JSON.
     rec_end = np.cumsum(31 + lens)  # end of each record, relative to the batch start
+    rec_start = rec_end - (31 + lens)
+    records = np.empty(int(rec_end[-1]), dtype=np.uint8)
+    is_header = np.zeros(len(records), dtype=bool)
+    at = (rec_start[:, None] + np.arange(31)).ravel()
+    records[at] = np.frombuffer(hdr.tobytes(), dtype=np.uint8)
+    is_header[at] = True
+    records[~is_header] = batch.data
     i0 = 0
     while i0 < m:
         start = cb.record_writer.count
-        base = 0 if i0 == 0 else int(rec_end[i0 - 1])
+        base = int(rec_start[i0])
         ends = start + rec_end[i0:] - base
         # Writer closes the chunk after the message that takes it past chunk_size.
         over = np.flatnonzero(ends > chunk_size)
         i1 = m if len(over) == 0 else i0 + int(over[0]) + 1
-        offs = (ends[: i1 - i0] - (31 + lens[i0:i1])).tolist()
+        offs = start + rec_start[i0:i1] - base  # record offsets in the chunk (message index)
+        cb.record_writer._buffer.write(records[base : int(rec_end[i1 - 1])].tobytes())
+        # The message indexes, statistics and chunk times add_message keeps.
         seg_ns = batch.ns[i0:i1]
         seg_cids = batch.cids[i0:i1]
-        parts: list[bytes] = []
-        for j, d in zip(range(i0, i1), batch.datas[i0:i1]):
-            parts.append(hb[31 * j : 31 * j + 31])
-            parts.append(d)
-        cb.record_writer._buffer.write(b"".join(parts))
-        # The message indexes, statistics and chunk times add_message keeps.
-        ns_list = seg_ns.tolist()
-        cid_list = seg_cids.tolist()
-        for cid in dict.fromkeys(cid_list):  # first-appearance order, as add_message makes it
-            sel = np.flatnonzero(seg_cids == cid).tolist()
+        for cid in dict.fromkeys(seg_cids.tolist()):  # first-appearance order, as add_message
+            sel = seg_cids == cid
             index = cb.message_indices.get(cid)
             if index is None:
                 index = cb.message_indices[cid] = _message_index(cid)
-            index.records.extend([(ns_list[i], offs[i]) for i in sel])
-            stats.channel_message_counts[cid] += len(sel)
+            index.records.extend(zip(seg_ns[sel].tolist(), offs[sel].tolist()))
+            stats.channel_message_counts[cid] += int(np.count_nonzero(sel))
         lo, hi = int(seg_ns.min()), int(seg_ns.max())
         stats.message_start_time = (
             lo if stats.message_count == 0 else min(lo, stats.message_start_time)
@@ -1197,7 +1242,7 @@ def read_timeseries(path: str | os.PathLike[str], *, recover: bool = False) -> M
     if cols is None:
         cols = ("t_s",) + tuple(c for ch in present for c in ch.columns)
     where: dict[str, str] = {"t_s": TOPIC_STATE}
-    for ch in SERIES_CHANNELS:
+    for ch in channels_for(cols):
         for c in ch.columns:
             where[c] = ch.topic
     missing = [c for c in cols if c not in where or info.channel(where[c]) is None]

@@ -100,7 +100,7 @@ def test_export_writes_the_logged_columns(adaptive_run, tmp_path, capsys):
         metrics["ended"] == "completed"
         and metrics["control_steps"] == result.metrics["control_steps"]
     )
-    assert "600 rows x 26 columns" in capsys.readouterr().out
+    assert f"600 rows x {len(result.columns)} columns" in capsys.readouterr().out
 
 
 def test_run_and_save_mcap_matches_timeseries_csv(tmp_path):
