@@ -100,7 +100,6 @@ _FIELD_DOC = {
     "torso_z_m": "torso (harness) position z_p as the plant has it [m]",
     "trolley1_x_m": "trolley 1 position x_1 = r theta_a [m]",
     "trolley2_x_m": "trolley 2 position x_w [m]",
-    "force_measured_N": "rope force as the controller measured it [N]",
     "force_ref_N": "set rope force F_d [N] (Eq. 100 or 102)",
     "motor_angle_ref_rad": "virtual set motor angle theta_ad [rad] (integral of A7/A9)",
     "motor_velocity_ref_rad_per_s": "virtual set motor velocity theta_ad' [rad/s] (A7)/(A9)",
@@ -155,7 +154,6 @@ SERIES_CHANNELS: tuple[SeriesChannel, ...] = (
             "torso_z_m",
             "trolley1_x_m",
             "trolley2_x_m",
-            "force_measured_N",
         ),
     ),
     SeriesChannel(
@@ -200,6 +198,7 @@ def channels_for(columns: Sequence[str]) -> list[SeriesChannel]:
         cols = tuple(c for c in ch.columns if c in columns)
         if ch.topic == TOPIC_STATE:
             cols += extra
+        cols = tuple(dict.fromkeys(cols))  # a JSON key once
         if cols:
             out.append(dataclasses.replace(ch, columns=cols))
     return out

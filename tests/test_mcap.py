@@ -571,3 +571,12 @@ def test_finish_twice_is_refused(tmp_path):
         with pytest.raises(McapError, match="already ended"):
             logger.finish({"ended": "completed", "simulated_s": 0.0})
     assert M.read_info(tmp_path / "f.mcap").channel(M.TOPIC_METRICS).message_count == 1
+
+
+def test_every_logged_column_is_on_exactly_one_channel():
+    for adaptive in (False, True):
+        cols = M.logged_columns(adaptive)
+        on = [c for ch in M.channels_for(cols) for c in ch.columns]
+        assert sorted(on) == sorted(c for c in cols if c != "t_s")  # once each, none dropped
+    chans = M.channels_for(("t_s", "force_N", "new_column_x"))
+    assert [(c.topic, c.columns) for c in chans] == [(M.TOPIC_STATE, ("force_N", "new_column_x"))]
