@@ -26,7 +26,7 @@ import numba
 import numpy as np
 
 from bws_mj.errors import ScenarioError
-from bws_mj.lumped import Discretization, lumped_step
+from bws_mj.lumped import Discretization, LumpedPlant, lumped_step
 from bws_mj.params import ParamSet
 from bws_mj.scenarios import SV_MASK_Z, Scenario, reference, torso
 from controllers import kernel
@@ -51,6 +51,7 @@ BASE_COLUMNS = (
     "torso_z_ref_m",
     "trolley1_x_m",
     "trolley2_x_m",
+    "force_measured_N",
 )
 AHAT_COLUMNS = tuple(f"a_hat_{i}" for i in range(1, 9))
 LOG_COLUMNS = BASE_COLUMNS + AHAT_COLUMNS
@@ -84,7 +85,7 @@ class Plant(Protocol):
     def advance(self, u: float, z0: float, z1: float) -> None: ...
 
     def extras(self) -> np.ndarray:
-        """Returns [torso_z_m, trolley1_x_m, trolley2_x_m] as the plant has them."""
+        """Returns [torso_z_m, trolley1_x_m, trolley2_x_m, true rope force N] as the plant has them."""
         ...
 
 
@@ -92,9 +93,11 @@ class Plant(Protocol):
 def bookkeep(k, t, meas, ref, zp, extra, out, cstate, log, log_every, acc, win0, win1):  # pragma: no cover
     """Updates the metrics accumulator and writes log row k // log_every if due.
 
+    ``extra`` = [torso_z_m, trolley1_x_m, trolley2_x_m, true rope force N]: metrics and the
+    ``force_N`` column use the true force; ``force_measured_N`` is what the controller saw.
     Returns True if the run has diverged (non-finite or beyond the limits).
     """
-    f = meas[2]
+    f = extra[3]
     u = out[0]
     err = f - ref[0]
     aerr = abs(err)
@@ -134,9 +137,10 @@ def bookkeep(k, t, meas, ref, zp, extra, out, cstate, log, log_every, acc, win0,
             L[15] = zp[0]
             L[16] = extra[1]
             L[17] = extra[2]
+            L[18] = meas[2]
             for i in range(8):
-                L[18 + i] = cstate[kernel.S_AHAT + i]
-    if not (math.isfinite(f) and math.isfinite(u) and math.isfinite(meas[0])):
+                L[19 + i] = cstate[kernel.S_AHAT + i]
+    if not (math.isfinite(f) and math.isfinite(meas[2]) and math.isfinite(u) and math.isfinite(meas[0])):
         return True
     return abs(f) > DIVERGE_FORCE_N or abs(meas[0]) > DIVERGE_ANGLE_RAD
 
@@ -151,7 +155,7 @@ def run_lumped_chunk(
     zp = np.zeros(3)
     zp1 = np.zeros(3)
     out = np.zeros(kernel.OUT_SIZE)
-    extra = np.zeros(3)
+    extra = np.zeros(4)
     mz = sv[SV_MASK_Z]
     mzd = sv[SV_MASK_Z + 1]
     mzdd = sv[SV_MASK_Z + 2]
@@ -170,6 +174,7 @@ def run_lumped_chunk(
         extra[0] = zp[0]
         extra[1] = r * x[0]
         extra[2] = x[1]
+        extra[3] = meas[2]
         if bookkeep(k, t, meas, ref, zp, extra, out, cstate, log, log_every, acc, win0, win1):
             return k
         torso(t + dt, sv, zp1)
@@ -296,10 +301,12 @@ def simulate(
     ctrl.reset()
     plant_obj: Plant | None
     if isinstance(plant, str):
-        if plant == "lumped":
-            plant_obj = None
+        if plant == "lumped" and ctrl.compiled:
+            plant_obj = None  # the compiled loop runs the paper kernel itself
             disc = Discretization.of(params.device, dt)
             x = initial_state(sv)
+        elif plant == "lumped":
+            plant_obj = LumpedPlant(params.device, dt)
         elif plant == "mujoco":
             from bws_mj.mujoco_plant import MujocoPlant
 

@@ -158,8 +158,9 @@ class LumpedPlant:
         self._z = float(zp0[0])
 
     def extras(self) -> np.ndarray:
-        """Returns [torso_z_m, trolley1_x_m, trolley2_x_m] (the torso is kinematic here)."""
-        return np.array([self._z, self.dev.r_m_per_rad * self.x[0], self.x[1]])
+        """Returns [torso_z_m, trolley1_x_m, trolley2_x_m, rope force N] (kinematic torso, exact sensor)."""
+        kl = self.dev.rope_stiffness_n_per_m
+        return np.array([self._z, self.dev.r_m_per_rad * self.x[0], self.x[1], kl * (2 * self.x[1] - self._z)])
 
     def measure(self, zp: np.ndarray) -> np.ndarray:
         """Returns [theta_a, theta_a', theta_p, theta_p'] (rad, rad/s, N, N/s)."""

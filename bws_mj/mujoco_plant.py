@@ -202,18 +202,24 @@ def plant_forces(pcfg, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd, zd
 
 
 @numba.njit(cache=True)
-def plant_extras(pcfg, qpos, mocap_pos, extra):  # pragma: no cover - compiled
-    """Writes [torso_z_m, trolley1_x_m, trolley2_x_m] into extra."""
+def plant_extras(pcfg, qpos, mocap_pos, ten_length, ten_velocity, zp, extra):  # pragma: no cover
+    """Writes [torso_z_m, trolley1_x_m, trolley2_x_m, true rope force N] into extra.
+
+    The true force is what the rope carries, before any sensor noise, quantization or delay.
+    """
     if pcfg[P_COMPLIANT] != 0.0:
         extra[0] = qpos[int(pcfg[I_QTORSO])]
     else:
         extra[0] = mocap_pos[int(pcfg[I_MOCAPZ])] - pcfg[P_ZNOM]
     extra[1] = qpos[int(pcfg[I_QX1])]
     extra[2] = qpos[int(pcfg[I_QXW])]
+    ir = int(pcfg[I_ROPE])
+    f, _ = rope_tension(pcfg, ten_length[ir], ten_velocity[ir] + pcfg[P_CZ] * zp[1])
+    extra[3] = f
 
 
 #: Scratch floats of the callback (no allocation per step): zp, ref, meas, m4, extra, zp1.
-SCRATCH_SIZE = 23
+SCRATCH_SIZE = 24
 
 
 @numba.njit(cache=True)
@@ -237,8 +243,8 @@ def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run, scratch,
         ref = scratch[3:6]
         meas = scratch[6:13]
         m4 = scratch[13:17]
-        extra = scratch[17:20]
-        zp1 = scratch[20:23]
+        extra = scratch[17:21]
+        zp1 = scratch[21:24]
         zp[0] = pstate[S_ZP]  # = torso(k * dt), as the loop evaluates it
         zp[1] = pstate[S_ZP + 1]
         zp[2] = pstate[S_ZP + 2]
@@ -252,7 +258,7 @@ def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run, scratch,
         meas[5] = sv[SV_MASK_Z + 1] * zp[1]
         meas[6] = sv[SV_MASK_Z + 2] * zp[2]
         u = kernel.control_step(cfg, cstate, meas, ref, cout)
-        plant_extras(pcfg, qpos, mocap_pos, extra)
+        plant_extras(pcfg, qpos, mocap_pos, ten_length, ten_velocity, zp, extra)
         if bookkeep(k, t, meas, ref, zp, extra, cout, cstate, log, int(run[R_LOG_EVERY]),
                     acc, run[R_WIN0], run[R_WIN1]):
             pstate[S_DIV] = 1.0
@@ -561,10 +567,27 @@ class MujocoPlant:
         self._k += 1
 
     def extras(self) -> np.ndarray:
-        """Returns [torso_z_m, trolley1_x_m, trolley2_x_m] of the multibody state."""
-        extra = np.zeros(3)
-        plant_extras(self.pcfg, self.data.qpos, self.data.mocap_pos.reshape(-1), extra)
+        """Returns [torso_z_m, trolley1_x_m, trolley2_x_m, true rope force N] of the state."""
+        extra = np.zeros(4)
+        d = self.data
+        plant_extras(self.pcfg, d.qpos, d.mocap_pos.reshape(-1), d.ten_length, d.ten_velocity,
+                     self._zp, extra)
         return extra
+
+    def set_generalized_state(self, phi_rad: float, x_w_m: float, phi_dot_rad_per_s: float,
+                              x_w_dot_m_per_s: float) -> None:
+        """Sets the lumped coordinates q = [phi, x_w] and q' (after reset; rigid screw x1 = r phi)."""
+        m, d = self.model, self.data
+        r = self.params.device.r_m_per_rad
+        for name, q, v in (("x1", r * phi_rad, r * phi_dot_rad_per_s), ("xw", x_w_m, x_w_dot_m_per_s)):
+            j = m.joint(name).id
+            d.qpos[m.jnt_qposadr[j]] = q
+            d.qvel[m.jnt_dofadr[j]] = v
+        if self.model_options.screw != "gear":
+            j = m.joint("motor").id
+            d.qpos[m.jnt_qposadr[j]] = phi_rad
+            d.qvel[m.jnt_dofadr[j]] = phi_dot_rad_per_s
+        mujoco.mj_forward(m, d)
 
     # -- compiled fast path --------------------------------------------------------------
     def run_chunk(self, ctrl: Any, sv: np.ndarray, dt: float, k0: int, k1: int, log: np.ndarray,

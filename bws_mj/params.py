@@ -117,6 +117,16 @@ class ControllerGains:
     lambda_p: float = _f(1.0, "1/s", "Table 1, Lambda_p")
     k_da: float = _f(3.6, "N m s/rad", "Table 1, K_Da")
     k_dp: float = _f(2.1, "s (printed 1/s; row 2 of Eq. (26) is in N)", "Table 1, K_Dp")
+    lambda_i_per_s2: float = _f(
+        0.0, "1/s^2",
+        "beyond the paper: force-error integral gain of the force-integral controller (issue 7)",
+        NONNEGATIVE,
+    )
+    torque_limit_nm: float = _f(
+        0.0, "N m",
+        "beyond the paper: torque bound of the force-integral controller with anti-windup; 0: none",
+        NONNEGATIVE,
+    )
 
     def __post_init__(self) -> None:
         _validate(self, "gains")
@@ -354,14 +364,32 @@ def _apply(base: ParamSet, overrides: Mapping[str, Any], *, origin: str) -> Para
     return dataclasses.replace(base, **new)
 
 
+def shipped_gainsets() -> dict[str, Path]:
+    """Returns the gain sets shipped in bws_mj/gainsets by name (e.g. "rate_2khz")."""
+    from importlib import resources
+
+    folder = resources.files("bws_mj") / "gainsets"
+    return {Path(str(f)).stem: Path(str(f)) for f in folder.iterdir() if str(f).endswith(".toml")}
+
+
 def load_params(path: str | Path | None) -> ParamSet:
-    """Returns the Table 1 defaults overridden by the TOML file at ``path`` (None: defaults)."""
+    """Returns the Table 1 defaults overridden by the TOML file at ``path`` (None: defaults).
+
+    ``path`` may also name a shipped gain set ("rate_2khz"; see :func:`shipped_gainsets`).
+    """
     base = ParamSet()
     if path is None:
         return base
     p = Path(path)
     if not p.is_file():
-        raise ParameterError(f"parameter file {str(p)!r} does not exist (expected a TOML file)")
+        shipped = shipped_gainsets()
+        if str(path) in shipped:
+            p = shipped[str(path)]
+        else:
+            raise ParameterError(
+                f"parameter file {str(p)!r} does not exist (expected a TOML file or a shipped "
+                f"gain set: {', '.join(sorted(shipped))})"
+            )
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:

@@ -9,6 +9,9 @@ from bws_mj.params import ParamSet
 from controllers import kernel
 
 CONTROLLERS = ("model-based", "adaptive")
+#: Every controller `make_controller` builds: the paper's two and the force-integral one of
+#: issue 7 (beyond the paper; the paper's reproductions use CONTROLLERS only).
+ALL_CONTROLLERS = CONTROLLERS + ("force-integral",)
 
 
 class Controller:
@@ -84,4 +87,8 @@ def make_controller(name: str, params: ParamSet, period_s: float) -> Controller:
         return ModelBasedController(params, period_s)
     if name == "adaptive":
         return AdaptiveController(params, period_s)
-    raise ScenarioError(f"unknown controller {name!r}; valid: {', '.join(CONTROLLERS)}")
+    if name == "force-integral":
+        from controllers.force_integral import ForceIntegralController
+
+        return ForceIntegralController(params, period_s)
+    raise ScenarioError(f"unknown controller {name!r}; valid: {', '.join(ALL_CONTROLLERS)}")

@@ -38,7 +38,9 @@ class ForceIntegralController(Controller):
                 f"force_integral.lambda_i_per_s2 must be a finite number >= 0 [1/s^2], "
                 f"got {lambda_i_per_s2!r}"
             )
-        umax = 0.0 if torque_limit_nm is None else float(torque_limit_nm)
+        if torque_limit_nm is None:
+            torque_limit_nm = float(getattr(params.gains, "torque_limit_nm", 0.0))
+        umax = float(torque_limit_nm)
         if not (np.isfinite(umax) and umax >= 0.0):
             raise ParameterError(
                 f"force_integral.torque_limit_nm must be a finite number >= 0 [N m] (0: no bound), "

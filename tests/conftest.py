@@ -20,9 +20,9 @@ def params() -> ParamSet:
     return ParamSet()
 
 
-def run_bws(*args: str, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
+def run_bws(*args: str, timeout: float = 300, env: dict | None = None, **kw) -> subprocess.CompletedProcess:
     """Returns the completed `bws` command run in a subprocess with this interpreter."""
-    env = dict(os.environ)
+    env = dict(os.environ if env is None else env)
     env.setdefault("MUJOCO_GL", "egl")
     return subprocess.run(
         [sys.executable, "-m", "bws_mj.cli", *args], capture_output=True, text=True,

@@ -9,7 +9,7 @@ from pathlib import Path
 from bws_mj.errors import ScenarioError
 from bws_mj.params import ParamSet, load_params
 from bws_mj.scenarios import COMPENSATIONS, REFERENCES, Scenario
-from controllers.base import CONTROLLERS
+from controllers.base import ALL_CONTROLLERS
 
 PLANTS = ("lumped", "mujoco")
 
@@ -40,7 +40,9 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
     """Adds --plant --controller --compensation --reference --duration --control-rate
     --params --seed and the MuJoCo plant's effect switches."""
     p.add_argument("--plant", choices=PLANTS, default=default_plant, help="plant model (default %(default)s)")
-    p.add_argument("--controller", choices=CONTROLLERS, default="model-based", help="(default %(default)s)")
+    p.add_argument("--controller", choices=ALL_CONTROLLERS, default="model-based",
+                   help="the paper's model-based (A6)-(A8) or adaptive (A9)-(A11), or force-integral "
+                        "(beyond the paper, for 1 kHz; see bws stability) (default %(default)s)")
     p.add_argument("--compensation", choices=COMPENSATIONS, default="full",
                    help="Table 2 variant: full (z, z', z''), partial (z), none (default %(default)s)")
     p.add_argument("--reference", choices=REFERENCES, default="constant",
@@ -51,7 +53,8 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
                    help="control rate [Hz]; default: the project's stable rate for the gains")
     p.add_argument("--log-rate", type=positive_float, default=1000.0, metavar="HZ",
                    help="rate of the written time series [Hz] (default %(default)s)")
-    p.add_argument("--params", type=Path, default=None, metavar="FILE", help="TOML parameter overrides")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE",
+                   help="TOML parameter overrides, or a shipped gain set name (rate_1khz, rate_2khz, ...)")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N",
                    help="seed of every random effect (sensor noise) (default %(default)s)")
     try:
