@@ -1,0 +1,39 @@
+"""bws validate: the lumped model against the MuJoCo multibody model, with numbers.
+
+Writes DIR/report.md, DIR/report.json (every check with name, metric, value, tolerance,
+passed and scenario) and overlay plots. Exit code 0 only when every check passes (1 when one
+fails).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bws_mj.commands.common import nonnegative_int
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("validate", help="lumped model vs MuJoCo model: checks and report", description=__doc__)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--quick", action="store_true", help="short horizons (under 2 minutes)")
+    p.add_argument("--params", type=Path, default=None, metavar="FILE", help="TOML parameter overrides")
+    p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N", help="seed of the sensor noise")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.validate import run_validation
+    from bws_mj.params import load_params
+
+    params = load_params(args.params)
+    report = run_validation(args.out, quick=args.quick, params=params, seed=args.seed,
+                            progress=lambda s: print(f"  {s}", file=sys.stderr))
+    for c in report["checks"]:
+        if not c["passed"]:
+            v = "n/a" if c["value"] is None else f"{c['value']:.4g}"
+            print(f"FAILED  {c['name']}: {c['metric']} = {v} > {c['tolerance']:g}")
+    print(f"{report['n_checks'] - report['n_failed']} of {report['n_checks']} checks pass; "
+          f"report in {args.out}/report.md")
+    return 0 if report["passed"] else 1

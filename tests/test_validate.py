@@ -1,0 +1,64 @@
+"""bws validate: checks computed from the runs; a model broken on purpose fails them."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from analysis import validate as v
+from bws_mj.params import ParamSet
+from tests.conftest import run_bws
+
+
+def test_check_passes_only_on_a_finite_value_within_tolerance():
+    assert v.Check("a", "m", 0.5, 1.0, "s").passed
+    assert not v.Check("a", "m", 1.5, 1.0, "s").passed
+    assert not v.Check("a", "m", math.nan, 1.0, "s").passed
+    assert not v.Check("a", "m", None, 1.0, "s").passed
+
+
+def test_closed_loop_agreement_fails_for_a_broken_mujoco_model():
+    params = ParamSet()
+    broken = params.replace({"device": {"spring_stiffness_n_per_m": 1.5 * 96800.0}})
+    only = [("constant", "model-based", "full")]
+    good, _, _ = v.closed_loop(params, params, v.mujoco_factory, v.LUMPED_ASSUMPTIONS, quick=True,
+                               rate_hz=None, only=only)
+    bad, _, _ = v.closed_loop(params, broken, v.mujoco_factory, v.LUMPED_ASSUMPTIONS, quick=True,
+                              rate_hz=None, only=only)
+    assert all(c.passed for c in good), [c for c in good if not c.passed]
+    by_name = {c.metric: c for c in bad}
+    # The force loop hides a 50 % spring error in the rope force (feedback), not in the
+    # motor angle it needs to get there.
+    assert not by_name["rms_angle_difference_over_range"].passed
+    assert by_name["rms_angle_difference_over_range"].value > 3 * v.ANGLE_RMS_FRACTION
+
+
+def test_frequency_response_check_fails_for_a_broken_model():
+    params = ParamSet()
+    broken = params.replace({"device": {"trolley2_mass_kg": 14.0}})  # moves the 99.4 Hz resonance
+    checks, info = v.open_loop(params, broken, v.lumped_factory, {}, quick=True)
+    by_name = {c.name: c for c in checks}
+    assert not by_name["frequency response: magnitude"].passed
+    # The lumped transfer function itself: static gain 1/(2r) N per N m.
+    h0 = abs(v.transfer_torque_to_force(params, [1e-4])[0])
+    assert h0 == pytest.approx(1 / (2 * params.device.r_m_per_rad), rel=1e-3)
+
+
+def test_validate_quick_end_to_end(tmp_path):
+    out = tmp_path / "val"
+    r = run_bws("validate", "--quick", "--out", str(out), timeout=600)
+    report = json.loads((out / "report.json").read_text())
+    assert report["n_checks"] == len(report["checks"]) > 30
+    for c in report["checks"]:
+        assert set(c) >= {"name", "metric", "value", "tolerance", "passed", "scenario"}
+    assert r.returncode == (0 if report["passed"] else 1), r.stderr
+    assert report["passed"], [c for c in report["checks"] if not c["passed"]]
+    for name in report["figures"]:
+        assert (out / name).stat().st_size > 10_000
+    assert {e["name"] for e in report["envelopes"]} == set(v.ENVELOPES)
+    effects = {row["effect"] for row in report["effects"]}
+    assert set(v.EFFECTS_STUDY) <= effects
+    md = (out / "report.md").read_text()
+    assert "Where the lumped model breaks" in md and "Validity envelope" in md
