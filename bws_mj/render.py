@@ -849,9 +849,9 @@ def render_scenario(
     """
     import importlib.util
 
-    from bws_mj.loop import simulate
     from bws_mj.render_scene import load_scene
-    from bws_mj.results import prepare_out_dir, save_run
+    from bws_mj.results import prepare_out_dir
+    from bws_mj.runner import run_and_save
 
     out_mp4 = check_out_path(out_mp4)
     if importlib.util.find_spec("bws_mj.mujoco_plant") is None:
@@ -878,43 +878,21 @@ def render_scenario(
         raise
     log_rate = max(float(log_rate_hz), 1.0 / settings.frame_period_sim_s)
     label = f"{controller} | {plant} | {scenario.reference}/{scenario.compensation}"
+    stats: dict[str, Any] = {}
+
+    def _render(result, logger) -> None:
+        stats.update(render_video(
+            result, out_mp4, settings, worker, scene=scene, logger=logger,
+            label=f"{label} | {result.metrics['control_rate_hz']:g} Hz",
+        ))
+        stats["simulation_wall_s"] = result.metrics.get("wall_time_s")
+        stats["sidecar_dir"] = str(side)
+        result.metrics["render"] = stats
+
     with worker:
-        logger = None
-        if mcap:
-            try:
-                from bws_mj.mcap_log import RunLogger
-            except ModuleNotFoundError:
-                RunLogger = None  # type: ignore[assignment,misc]
-            if RunLogger is not None:
-                logger = RunLogger(
-                    side / "run.mcap",
-                    params=params,
-                    scenario=scenario,
-                    controller=controller,
-                    plant=plant,
-                    plant_options=opts,
-                    argv=list(argv or []),
-                )
-        with logger if logger is not None else contextlib.nullcontext():
-            result = simulate(
-                params,
-                scenario,
-                controller,
-                plant=plant,
-                control_rate_hz=control_rate_hz,
-                log_rate_hz=log_rate,
-                plant_options=opts,
-                progress=progress,
-                on_rows=logger.on_rows if logger is not None else None,
-            )
-            label = f"{label} | {result.metrics['control_rate_hz']:g} Hz"
-            stats = render_video(
-                result, out_mp4, settings, worker, scene=scene, logger=logger, label=label
-            )
-            stats["simulation_wall_s"] = result.metrics.get("wall_time_s")
-            stats["sidecar_dir"] = str(side)
-            result.metrics["render"] = stats
-            if logger is not None:
-                logger.finish(result)
-    save_run(result, side)
+        result = run_and_save(
+            params, scenario, controller, plant=plant, control_rate_hz=control_rate_hz,
+            log_rate_hz=log_rate, out=side, mcap=mcap, plant_options=opts, argv=argv,
+            progress=progress, after_run=_render,
+        )
     return result, stats
