@@ -294,6 +294,19 @@ def logged_columns(adaptive: bool) -> tuple[str, ...]:
     return LOG_COLUMNS if adaptive else BASE_COLUMNS
 
 
+def _is_adaptive(controller: Any, params: Any) -> bool:
+    """Returns whether the controller (object or name) logs adaptive estimates a_hat."""
+    flag = getattr(controller, "adaptive", None)
+    if flag is not None:
+        return bool(flag)
+    try:  # a name: ask the controller class (there may be more than the paper's two)
+        from controllers.base import make_controller
+
+        return bool(make_controller(str(controller), params, 1e-3).adaptive)
+    except Exception:  # noqa: BLE001 - an unknown name: simulate will say so
+        return str(controller) == "adaptive"
+
+
 def time_ns(t_s: float) -> int:
     """Returns simulated time t_s [s] as integer nanoseconds (MCAP log_time)."""
     if not math.isfinite(t_s) or t_s < 0:
@@ -420,7 +433,7 @@ class RunLogger:
         self.plant_options = dict(plant_options or {})
         self.argv = [str(a) for a in (argv if argv is not None else sys.argv)]
         self.chunk_size_bytes = int(chunk_size_bytes)
-        self.adaptive = self.controller == "adaptive"
+        self.adaptive = _is_adaptive(controller, params)
         #: Whether rows go in through the fast path (byte-identical to Writer.add_message).
         self.bulk = _BULK_AVAILABLE if bulk is None else bool(bulk) and _BULK_AVAILABLE
         self.columns = logged_columns(self.adaptive)

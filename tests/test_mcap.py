@@ -580,3 +580,24 @@ def test_every_logged_column_is_on_exactly_one_channel():
         assert sorted(on) == sorted(c for c in cols if c != "t_s")  # once each, none dropped
     chans = M.channels_for(("t_s", "force_N", "new_column_x"))
     assert [(c.topic, c.columns) for c in chans] == [(M.TOPIC_STATE, ("force_N", "new_column_x"))]
+
+
+@pytest.mark.parametrize("name", ["model-based", "adaptive", "force-integral"])
+def test_logged_channels_match_the_controllers_columns(tmp_path, name):
+    from controllers.base import make_controller
+
+    try:
+        ctrl = make_controller(name, PARAMS, 2e-6)
+    except Exception as exc:  # noqa: BLE001 - a controller of another issue not built here
+        pytest.skip(f"controller {name!r} not available: {exc}")
+    path = tmp_path / "c.mcap"
+    scen = Scenario("constant", "full", 0.3)
+    with M.RunLogger(
+        path, params=PARAMS, scenario=scen, controller=name, plant="lumped", argv=[]
+    ) as logger:
+        result = simulate(PARAMS, scen, name, on_rows=logger.on_rows, progress=False)
+        logger.finish(result)
+    assert logger.adaptive is ctrl.adaptive
+    ts = M.read_timeseries(path)
+    assert ts.columns == result.columns
+    np.testing.assert_array_equal(ts.data, result.data)
