@@ -601,3 +601,19 @@ def test_logged_channels_match_the_controllers_columns(tmp_path, name):
     ts = M.read_timeseries(path)
     assert ts.columns == result.columns
     np.testing.assert_array_equal(ts.data, result.data)
+
+
+def test_damaged_chunk_in_a_complete_file_is_a_clear_error(adaptive_run, tmp_path, capsys):
+    from mcap.reader import make_reader
+
+    path, _ = adaptive_run
+    with open(path, "rb") as f:
+        ci = make_reader(f).get_summary().chunk_indexes[1]
+    data = bytearray(path.read_bytes())
+    mid = ci.chunk_start_offset + ci.chunk_length // 2  # inside the compressed records
+    data[mid] ^= 0xFF
+    bad = tmp_path / "damaged.mcap"
+    bad.write_bytes(bytes(data))
+    assert cli.main(["export", str(bad), "--csv", str(tmp_path / "csv")]) == 2
+    err = capsys.readouterr().err
+    assert "damaged MCAP file" in err and "Traceback" not in err
