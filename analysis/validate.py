@@ -118,22 +118,36 @@ def transfer_torque_to_force(params: ParamSet, freqs_hz: np.ndarray) -> np.ndarr
     return out
 
 
-def _run(params, scenario, ctrl, plant, rate_hz, log_rate_hz) -> RunResult:
-    return simulate(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz,
-                    log_rate_hz=log_rate_hz, progress=False)
+#: Where each run of a study is saved (metrics.json, timeseries.csv, run.mcap); None: not saved.
+#: Set by :func:`run_validation` for the duration of a report.
+_SAVE: dict[str, Any] = {"dir": None, "mcap": True, "n": 0}
+
+
+def _run(params, scenario, ctrl, plant, rate_hz, log_rate_hz, name: str | None = None) -> RunResult:
+    """Returns one run; saved under runs/NAME/ when the report saves runs and NAME is given."""
+    if _SAVE["dir"] is None or name is None:
+        return simulate(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz,
+                        log_rate_hz=log_rate_hz, progress=False)
+    from bws_mj.runner import run_and_save
+
+    _SAVE["n"] += 1
+    safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+    return run_and_save(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz, log_rate_hz=log_rate_hz,
+                        out=Path(_SAVE["dir"]) / f"{_SAVE['n']:03d}_{safe}", mcap=_SAVE["mcap"], progress=False)
 
 
 def _rms(a: np.ndarray) -> float:
     return float(np.sqrt(np.mean(a**2))) if a.size else math.nan
 
 
-def _pair(params, mj_params, scenario, ctrl_maker, make_plant, options, rate_hz, log_rate_hz):
+def _pair(params, mj_params, scenario, ctrl_maker, make_plant, options, rate_hz, log_rate_hz, name=None):
     """Returns (lumped run, other run) of one scenario."""
     dt = 1.0 / rate_hz
-    lum = _run(params, scenario, ctrl_maker(params, dt), lumped_factory(params, dt), rate_hz, log_rate_hz)
+    lum = _run(params, scenario, ctrl_maker(params, dt), lumped_factory(params, dt), rate_hz, log_rate_hz,
+               None if name is None else f"{name}_lumped")
     # The same controller (designed on ``params``) drives both plants.
     oth = _run(params, scenario, ctrl_maker(params, dt), make_plant(mj_params, dt, **options),
-               rate_hz, log_rate_hz)
+               rate_hz, log_rate_hz, None if name is None else f"{name}_mujoco")
     return lum, oth
 
 
@@ -315,7 +329,7 @@ def closed_loop(params, mj_params, make_plant, options, *, quick: bool, rate_hz:
                 from controllers.base import make_controller
 
                 lum, oth = _pair(params, mj_params, sc, lambda p, dt, c=ctrl: make_controller(c, p, dt),
-                                 make_plant, options, rate, log_rate_hz)
+                                 make_plant, options, rate, log_rate_hz, name=f"closed_{ref}_{ctrl}_{comp}")
                 c, info = _agreement(lum, oth, f_set, label)
                 checks += c
                 infos.append(info)
@@ -457,22 +471,28 @@ def effects_study(params: ParamSet, make_plant, *, quick: bool, rate_hz: float, 
     """
     from controllers.base import make_controller
 
-    dur, w0 = (2.0, 1.0) if quick else (20.0, 5.0)
+    # Table 1 gains need ~500 kHz: 8 s (3 strides after the 5 s start) keeps the full report
+    # to minutes; practical rates run the paper's 20 s.
+    dur, w0 = (2.0, 1.0) if quick else ((8.0, 5.0) if rate_hz > 1e4 else (20.0, 5.0))
     sc = Scenario("constant", "partial", dur, window_start_s=w0)
     dt = 1.0 / rate_hz
     rows = []
     base: dict[str, RunResult] = {}
     for ctrl in controllers:
-        lum = _run(params, sc, make_controller(ctrl, params, dt), lumped_factory(params, dt), rate_hz, 1000)
+        tag = f"effects_{rate_hz:g}Hz_{ctrl}"
+        lum = _run(params, sc, make_controller(ctrl, params, dt), lumped_factory(params, dt), rate_hz, 1000,
+                   f"{tag}_lumped")
         base[ctrl] = _run(params, sc, make_controller(ctrl, params, dt),
-                          make_plant(params, dt, seed=seed, **LUMPED_ASSUMPTIONS), rate_hz, 1000)
+                          make_plant(params, dt, seed=seed, **LUMPED_ASSUMPTIONS), rate_hz, 1000,
+                          f"{tag}_mujoco_baseline")
         rows.append({"effect": "none (lumped assumptions hold)", "breaks": "-", "controller": ctrl,
                      "lumped": _err(lum), "mujoco": _err(base[ctrl]), "change_max_force_error_N": 0.0,
                      "scenario": _label(sc, rate_hz, label)})
     for name, (opts, breaks) in EFFECTS_STUDY.items():
         for ctrl in controllers:
             run = _run(params, sc, make_controller(ctrl, params, dt),
-                       make_plant(params, dt, seed=seed, **{**LUMPED_ASSUMPTIONS, **opts}), rate_hz, 1000)
+                       make_plant(params, dt, seed=seed, **{**LUMPED_ASSUMPTIONS, **opts}), rate_hz, 1000,
+                       f"effects_{rate_hz:g}Hz_{ctrl}_{name}")
             e, b = _err(run), _err(base[ctrl])
             change = (None if e["max_force_error_N"] is None or b["max_force_error_N"] is None
                       else e["max_force_error_N"] - b["max_force_error_N"])
@@ -509,9 +529,11 @@ def envelope(params: ParamSet, make_plant, *, quick: bool, rate_hz: float, effec
         for f in freqs:
             p = params.replace({"torso": {"amplitude_m": float(a / ratio), "stride_frequency_hz": float(f)}})
             sc = Scenario("constant", "partial", dur, window_start_s=w0)
-            lum = _run(p, sc, make_controller(controller, p, dt), lumped_factory(p, dt), rate_hz, 500)
+            tag = f"envelope_{name}_{100 * a:.1f}cm_{f:g}Hz"
+            lum = _run(p, sc, make_controller(controller, p, dt), lumped_factory(p, dt), rate_hz, 500,
+                       f"{tag}_lumped")
             mj = _run(p, sc, make_controller(controller, p, dt), make_plant(p, dt, seed=seed, **effects),
-                      rate_hz, 500)
+                      rate_hz, 500, f"{tag}_mujoco")
             el, em = lum.metrics["max_force_error_N"], mj.metrics["max_force_error_N"]
             rel = abs(el - em) / em if (el is not None and em not in (None, 0.0) and mj.metrics["stable"]) else None
             cells.append({"peak_to_peak_m": float(a), "stride_frequency_hz": float(f),
@@ -605,13 +627,26 @@ def _envelope_markdown(env: dict[str, Any]) -> str:
 
 def run_validation(out: Path, *, quick: bool = False, params: ParamSet | None = None,
                    mujoco_params: ParamSet | None = None, make_plant: PlantFactory = mujoco_factory,
-                   progress: Callable[[str], None] | None = None, seed: int = 0) -> dict[str, Any]:
+                   progress: Callable[[str], None] | None = None, seed: int = 0,
+                   mcap: bool = True) -> dict[str, Any]:
     """Runs every study, writes report.md, report.json and the plots; returns the report.
 
     ``params`` drives the lumped plant and the controllers (Table 1 by default);
     ``mujoco_params`` the MuJoCo plant (the same by default; a test breaks it on purpose).
+    The closed-loop, effect and envelope runs are saved under DIR/runs/ (metrics.json,
+    timeseries.csv and, unless ``mcap`` is False, run.mcap); the open-loop sine dwells, logged
+    at up to 100 kHz for the fit, are not.
     """
     out = prepare_out_dir(out)
+    _SAVE.update(dir=out / "runs", mcap=mcap, n=0)
+    try:
+        return _run_validation(out, quick=quick, params=params, mujoco_params=mujoco_params,
+                               make_plant=make_plant, progress=progress, seed=seed)
+    finally:
+        _SAVE.update(dir=None, n=0)
+
+
+def _run_validation(out, *, quick, params, mujoco_params, make_plant, progress, seed) -> dict[str, Any]:
     params = params or ParamSet()
     mj_params = mujoco_params or params
     say = progress or (lambda s: None)

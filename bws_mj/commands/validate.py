@@ -20,6 +20,7 @@ def add_parser(sub) -> None:
     p.add_argument("--quick", action="store_true", help="short horizons (under 2 minutes)")
     p.add_argument("--params", type=Path, default=None, metavar="FILE", help="TOML parameter overrides")
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N", help="seed of the sensor noise")
+    p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap for each run under DIR/runs/")
     p.set_defaults(run=run)
 
 
@@ -28,7 +29,7 @@ def run(args: argparse.Namespace) -> int:
     from bws_mj.params import load_params
 
     params = load_params(args.params)
-    report = run_validation(args.out, quick=args.quick, params=params, seed=args.seed,
+    report = run_validation(args.out, quick=args.quick, params=params, seed=args.seed, mcap=not args.no_mcap,
                             progress=lambda s: print(f"  {s}", file=sys.stderr))
     for c in report["checks"]:
         if not c["passed"]:
