@@ -51,7 +51,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Runs the ``bws`` command line; returns the exit code (0 ok, 2 bad input, 3 diverged)."""
-    parser = build_parser()
+    try:
+        parser = build_parser()
+    except (ImportError, RuntimeError, AttributeError, OSError) as exc:
+        # A library failing to load (MuJoCo reads MUJOCO_GL at import) is the set-up's fault.
+        import os
+
+        gl = os.environ.get("MUJOCO_GL")
+        hint = (f" MUJOCO_GL={gl!r} is set: valid values are egl, osmesa, glfw, or unset it"
+                f" (see README, offscreen GL)." if gl else "")
+        print(f"bws: error: could not load the simulation libraries: {exc}.{hint}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
