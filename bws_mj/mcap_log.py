@@ -473,7 +473,9 @@ class RunLogger:
             self._fh = open(self.path, "wb")  # noqa: SIM115 - open until close()
         except OSError as exc:
             raise McapError(f"cannot write MCAP file {str(self.path)!r}: {exc.strerror}") from None
-        self._writer = Writer(
+        fast = ZSTD_LEVEL is not None and _FastZstdWriter is not None
+        writer_class = _FastZstdWriter if fast else Writer
+        self._writer = writer_class(
             self._fh,
             chunk_size=self.chunk_size_bytes,
             compression=CompressionType.ZSTD,
@@ -914,6 +916,59 @@ def _add_messages_bulk(writer: Any, batch: _Batch, chunk_size: int) -> None:
 
 
 _BULK_AVAILABLE = _bulk_available()
+
+#: zstd level of the chunks (mcap-python's own is 3): level 1 is faster here and, on these
+#: JSON chunks, smaller too (20 s adaptive run: 0.046 s vs 0.065 s, 4.5 vs 5.0 MB).
+#: None: mcap-python's default.
+ZSTD_LEVEL: int | None = 1
+
+
+def _make_fast_zstd_writer() -> Any:
+    from mcap.writer import Writer
+
+    class _Writer(Writer):
+        """Returns an mcap Writer whose chunks are zstd level ZSTD_LEVEL (one reused context)."""
+
+        def _Writer__finalize_chunk(self) -> None:  # the name Writer's own calls resolve to
+            import mcap.writer as mw
+
+            shim = _ZstdShim.get()
+            real = mw.zstandard
+            mw.zstandard = shim  # what Writer's finalize calls compress() on, for this call
+            try:
+                Writer._Writer__finalize_chunk(self)  # type: ignore[attr-defined]
+            finally:
+                mw.zstandard = real
+
+    return _Writer
+
+
+class _ZstdShim:
+    """Returns a stand-in for the zstandard module whose compress() uses ZSTD_LEVEL."""
+
+    _one: _ZstdShim | None = None
+
+    def __init__(self, level: int):
+        import zstandard
+
+        self.level = level
+        self._ctx = zstandard.ZstdCompressor(level=level)
+
+    def compress(self, data: bytes) -> bytes:
+        return self._ctx.compress(data)
+
+    @classmethod
+    def get(cls) -> _ZstdShim:
+        level = 3 if ZSTD_LEVEL is None else ZSTD_LEVEL
+        if cls._one is None or cls._one.level != level:
+            cls._one = cls(level)
+        return cls._one
+
+
+try:
+    _FastZstdWriter: Any = _make_fast_zstd_writer() if _BULK_AVAILABLE else None
+except Exception:  # noqa: BLE001 - any other mcap version: its own Writer
+    _FastZstdWriter = None
 
 
 def _mcap_library() -> str:

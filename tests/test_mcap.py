@@ -617,3 +617,30 @@ def test_damaged_chunk_in_a_complete_file_is_a_clear_error(adaptive_run, tmp_pat
     assert cli.main(["export", str(bad), "--csv", str(tmp_path / "csv")]) == 2
     err = capsys.readouterr().err
     assert "damaged MCAP file" in err and "Traceback" not in err
+
+
+def test_chunks_are_zstd_at_the_chosen_level_and_read_back(tmp_path, monkeypatch):
+    import zstandard
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    rows = np.zeros((250, len(LOG_COLUMNS)))
+    rows[:, 0] = np.arange(250) * 1e-3
+    rows[:, 1] = np.linspace(0, 300, 250)
+    sizes = {}
+    for level in (None, 1):
+        monkeypatch.setattr(M, "ZSTD_LEVEL", level)
+        path = tmp_path / f"z{level}.mcap"
+        with M.RunLogger(
+            path, params=PARAMS, scenario=SHORT, controller="adaptive", plant="lumped", argv=[]
+        ) as logger:
+            logger.on_rows(rows)
+        with open(path, "rb") as f:
+            chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+        assert chunks and {c.compression for c in chunks} == {"zstd"}
+        raw = b"".join(zstandard.decompress(c.data, c.uncompressed_size) for c in chunks)
+        sizes[level] = (raw, sum(len(c.data) for c in chunks))
+        np.testing.assert_array_equal(M.read_timeseries(path).column("force_N"), rows[:, 1])
+    assert sizes[None][0] == sizes[1][0]  # the same records, only compressed differently
+    if M._FastZstdWriter is not None:
+        assert sizes[None][1] != sizes[1][1]
