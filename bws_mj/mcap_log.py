@@ -406,7 +406,7 @@ def _signals_held() -> Iterator[None]:
 class RunLogger:
     """Returns a context manager that streams one run into an MCAP file.
 
-    ``on_rows(rows)`` takes log rows of ``bws_mj.loop.LOG_COLUMNS`` (n, 26) as
+    ``on_rows(rows)`` takes log rows of ``bws_mj.loop.LOG_COLUMNS`` (n, len(LOG_COLUMNS)) as
     ``simulate`` computes them; ``finish(result)`` writes the metrics; leaving the
     ``with`` block always closes the file readably and, if ``finish`` was not called,
     records how the run ended ("interrupted" on KeyboardInterrupt, else "error").
@@ -454,15 +454,17 @@ class RunLogger:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if self._writer is not None and self.ended is None:
-            if exc_type is None:
-                how, msg = "completed", "the logger closed without metrics"
-            elif issubclass(exc_type, KeyboardInterrupt):
-                how, msg = "interrupted", "interrupted"
-            else:
-                how, msg = "error", f"{exc_type.__name__}: {exc}"
-            self._write_end({"ended": how, "message": msg, "simulated_s": self._last_t_s()})
-        self.close()
+        try:
+            if self._writer is not None and self.ended is None:
+                if exc_type is None:
+                    how, msg = "unknown", "the logger was closed without the run's metrics"
+                elif issubclass(exc_type, KeyboardInterrupt):
+                    how, msg = "interrupted", "interrupted"
+                else:
+                    how, msg = "error", f"{exc_type.__name__}: {exc}"
+                self._write_end({"ended": how, "message": msg, "simulated_s": self._last_t_s()})
+        finally:
+            self.close()
         return False
 
     def open(self) -> None:
