@@ -63,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bws: error: could not load the simulation libraries: {exc}.{hint}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
+    args.argv = ["bws", *(sys.argv[1:] if argv is None else argv)]  # recorded in run.mcap
     try:
         return int(args.run(args) or 0)
     except BwsError as exc:

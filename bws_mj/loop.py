@@ -363,12 +363,13 @@ def simulate(
                 )
             k_end = k1 if diverged_at < 0 else diverged_at + 1
             new_rows = min(n_rows, (k_end - 1) // log_every + 1)
-            if on_rows is not None and new_rows > rows_done:
-                on_rows(log[rows_done:new_rows])
-            rows_done = new_rows
+            # Progress is recorded before the rows are handed on, so that an interrupt inside
+            # on_rows keeps the files in step (the MCAP never holds rows the CSV lacks).
+            prev_rows, rows_done, k = rows_done, new_rows, k_end
+            if on_rows is not None and new_rows > prev_rows:
+                on_rows(log[prev_rows:new_rows])
             if bar is not None:
                 bar.update(round(k_end * dt, 3) - bar.n)
-            k = k_end
             if diverged_at >= 0:
                 ended = "diverged"
                 break

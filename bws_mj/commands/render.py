@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         plant_options=plant_options_from_args(args),
         seed=args.seed,
         mcap=not args.no_mcap,
-        argv=sys.argv,
+        argv=args.argv,
     )
     m = result.metrics
     print(

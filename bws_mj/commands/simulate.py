@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_and_save(
         params, scenario, args.controller, plant=args.plant, control_rate_hz=args.control_rate,
         log_rate_hz=args.log_rate, out=args.out, mcap=not args.no_mcap,
-        plant_options=plant_options_from_args(args), seed=args.seed, argv=sys.argv,
+        plant_options=plant_options_from_args(args), seed=args.seed, argv=args.argv,
     )
     m = result.metrics
     fmt = lambda v: "n/a (window empty)" if v is None else f"{v:.3f}"  # noqa: E731
