@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib import resources
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -77,7 +78,10 @@ class ModelOptions:
 
 def asset_path(name: str) -> str:
     """Returns the file path of a shipped MJCF file ("bws.xml" or "scene.xml")."""
-    return str(resources.files("bws_mj.mjcf").joinpath(name))
+    try:  # installed: mjcf/ ships as the package bws_mj.mjcf
+        return str(resources.files("bws_mj.mjcf").joinpath(name))
+    except ModuleNotFoundError:  # a source checkout on sys.path: mjcf/ beside bws_mj/
+        return str(Path(__file__).resolve().parents[1] / "mjcf" / name)
 
 
 def rotor_inertia_split(params: ParamSet, options: ModelOptions | None = None) -> tuple[float, float]:
