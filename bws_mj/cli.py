@@ -23,6 +23,7 @@ COMMANDS = {
     "inspect": "bws_mj.commands.inspect",
     "export": "bws_mj.commands.export",
     "params": "bws_mj.commands.params",
+    "safety": "bws_mj.commands.safety",
 }
 
 

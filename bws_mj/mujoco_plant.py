@@ -68,6 +68,9 @@ EFFECTS: dict[str, tuple[Any, str, str]] = {
                            "round the measured force to multibody.force_quantum_n"),
     "measurement_delay": (False, "--measurement-delay",
                           "the controller sees the measurement of the previous control period"),
+    "fall": (False, "--fall",
+             "the patient's legs give way at multibody.fall_at_s over multibody.fall_duration_s "
+             "(implies --compliant-patient)"),
     "compliant": (False, "--compliant-patient",
                   "torso with body mass on legs (multibody.torso_mass_kg, leg_stiffness, "
                   "leg_damping) tracking the gait, so the rope acts back on the patient"),
@@ -77,8 +80,8 @@ EFFECTS: dict[str, tuple[Any, str, str]] = {
 (P_KL, P_L0, P_BL, P_SLACK, P_CZ, P_TLIM, P_NOISE, P_QUANT, P_DELAY, P_SEED, P_NSUB,
  P_COMPLIANT, P_MT, P_KLEG, P_BLEG, P_FNOM, P_G, P_R, P_ZNOM, P_GEAR,
  I_QMOTOR, I_VMOTOR, I_QX1, I_QXW, I_QTORSO, I_VTORSO, I_MOCAPZ, I_ROPE,
- I_ACT_SERVO, I_ACT_DAMP, I_ACT_LEG) = range(31)
-PCFG_SIZE = 31
+ I_ACT_SERVO, I_ACT_DAMP, I_ACT_LEG, P_FALL_T, P_FALL_DUR, P_FALL_FRAC) = range(34)
+PCFG_SIZE = 34
 
 (S_K, S_J, S_Z0, S_Z1, S_ZD, S_ZDD, S_U, S_DIV, S_KDIV, S_K1, S_HAVEPREV) = range(11)
 S_PREV = 11  # previous measurement (4) for the one-sample delay
@@ -166,12 +169,13 @@ def plant_measure(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zp, k, out
 
 
 @numba.njit(cache=True)
-def plant_forces(pcfg, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd, zdd):  # pragma: no cover
-    """Writes the actuator inputs of one physics step into ctrl.
+def plant_forces(pcfg, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd, zdd, t):  # pragma: no cover
+    """Writes the actuator inputs of one physics step (at time t [s]) into ctrl.
 
     Servo torque u [N m] (clipped with the torque limit); the rope damping force (only
     while taut, and never making the rope push); the compliant patient's leg force
-    m (g + z_p'') - F_nom + k_leg (z_p - z) + b_leg (z_p' - z') [N].
+    m (g + z_p'') - F_nom + k_leg (z_p - z) + b_leg (z_p' - z') [N], scaled down from 1 to
+    the fall fraction over the fall duration once a fall has started.
     """
     tl = pcfg[P_TLIM]
     if u > tl:
@@ -195,10 +199,17 @@ def plant_forces(pcfg, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd, zd
     if il >= 0:
         z = qpos[int(pcfg[I_QTORSO])]
         v = qvel[int(pcfg[I_VTORSO])]
-        ctrl[il] = (
+        leg = (
             pcfg[P_MT] * (pcfg[P_G] + zdd) - pcfg[P_FNOM]
             + pcfg[P_KLEG] * (zc - z) + pcfg[P_BLEG] * (zd - v)
         )
+        tf = pcfg[P_FALL_T]
+        if tf >= 0.0 and t > tf:
+            gone = (t - tf) / pcfg[P_FALL_DUR]
+            if gone > 1.0:
+                gone = 1.0
+            leg *= 1.0 - gone * (1.0 - pcfg[P_FALL_FRAC])
+        ctrl[il] = leg
 
 
 @numba.njit(cache=True)
@@ -274,7 +285,7 @@ def callback_body(cfg, cstate, cout, sv, log, acc, pcfg, pstate, run, scratch,
     z1 = pstate[S_Z1]
     zc = z0 + (z1 - z0) * j / nsub
     plant_forces(pcfg, qpos, qvel, ten_length, ten_velocity, ctrl, pstate[S_U], zc,
-                 pstate[S_ZD], pstate[S_ZDD])
+                 pstate[S_ZD], pstate[S_ZDD], (k + j / nsub) * dt)
     j += 1
     if j == nsub:
         j = 0
@@ -380,6 +391,8 @@ def _options_from(effects: dict[str, Any]) -> tuple[ModelOptions, dict[str, Any]
             "seed, substeps"
         )
     eff = {name: effects.get(name, default) for name, (default, _, _) in EFFECTS.items()}
+    if eff["fall"] is True:
+        eff["compliant"] = True  # a fall needs a patient with a body the rope can catch
     for name, value in eff.items():
         if name != "screw" and not isinstance(value, (bool, np.bool_)):
             raise ScenarioError(f"MuJoCo plant option {name} must be true or false, got {value!r}")
@@ -471,6 +484,9 @@ class MujocoPlant:
         pc[P_SEED] = float(self.seed)
         pc[P_NSUB] = float(self.substeps)
         pc[P_COMPLIANT] = 1.0 if eff["compliant"] else 0.0
+        pc[P_FALL_T] = mb.fall_at_s if eff["fall"] else -1.0
+        pc[P_FALL_DUR] = mb.fall_duration_s
+        pc[P_FALL_FRAC] = mb.fall_leg_force_fraction
         pc[P_MT] = mb.torso_mass_kg
         pc[P_KLEG] = mb.leg_stiffness_n_per_m
         pc[P_BLEG] = mb.leg_damping_ns_per_m
@@ -561,7 +577,7 @@ class MujocoPlant:
                 mujoco.mj_step1(m, d)
             zc = z0 + (z1 - z0) * j / n
             plant_forces(pc, d.qpos, d.qvel, d.ten_length, d.ten_velocity, d.ctrl, float(u),
-                         zc, self._zp[1], self._zp[2])
+                         zc, self._zp[1], self._zp[2], (self._k + j / n) * self.period_s)
             mujoco.mj_step2(m, d)
         self._measured = False
         self._k += 1

@@ -210,6 +210,26 @@ class TorsoParams:
 
 
 @dataclass(frozen=True)
+class SafetyParams:
+    """Returns the settings of the fall-arrest supervisor (beyond the paper, Section 9)."""
+
+    fall_threshold_m: float = _f(
+        0.07, "m",
+        "Andago's default downward travel before the rope locks (PAPER_NOTES.md, fall limits)",
+    )
+    baseline_time_constant_s: float = _f(
+        2.0, "s", "assumed: low-pass time constant of the harness height the drop is measured from"
+    )
+    lock_kp_nm_per_rad: float = _f(
+        50.0, "N m/rad", "assumed: stiffness of the motor hold once locked (>> k_s r^2 = 0.061 N m/rad)"
+    )
+    lock_kd_nms_per_rad: float = _f(0.05, "N m s/rad", "assumed: damping of the motor hold (~0.26 of critical)")
+
+    def __post_init__(self) -> None:
+        _validate(self, "safety")
+
+
+@dataclass(frozen=True)
 class MultibodyParams:
     """Returns the parameters only the MuJoCo model has (each assumed, with its reason)."""
 
@@ -288,9 +308,21 @@ class MultibodyParams:
         "assumed: about 0.25 of critical damping of torso mass on the legs; compliant patient only",
         NONNEGATIVE,
     )
+    fall_at_s: float = _f(
+        3.0, "s", "assumed: when the legs give way in the fall scenario (--fall, bws safety)", NONNEGATIVE
+    )
+    fall_duration_s: float = _f(0.2, "s", "assumed: how long the legs take to give way (a knee buckling)")
+    fall_leg_force_fraction: float = _f(
+        0.0, "-", "assumed: share of the gait's leg force left after the fall (0: the legs carry nothing)",
+        NONNEGATIVE,
+    )
 
     def __post_init__(self) -> None:
         _validate(self, "multibody")
+        if self.fall_leg_force_fraction > 1.0:
+            raise ParameterError(
+                f"multibody.fall_leg_force_fraction must be in [0, 1], got {self.fall_leg_force_fraction!r}"
+            )
 
 
 _SECTIONS: dict[str, type] = {
@@ -300,6 +332,7 @@ _SECTIONS: dict[str, type] = {
     "reference": ReferenceParams,
     "torso": TorsoParams,
     "multibody": MultibodyParams,
+    "safety": SafetyParams,
 }
 
 
@@ -313,6 +346,7 @@ class ParamSet:
     reference: ReferenceParams = field(default_factory=ReferenceParams)
     torso: TorsoParams = field(default_factory=TorsoParams)
     multibody: MultibodyParams = field(default_factory=MultibodyParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """Returns {section: {field: value}} (JSON- and TOML-ready)."""

@@ -1,0 +1,122 @@
+"""Returns the fall study: a patient whose legs give way, with and without fall arrest.
+
+Beyond the paper (its Section 9 names the need): on the MuJoCo plant with the compliant
+patient, the legs give way at ``multibody.fall_at_s``. The paper's controller holds the set
+force and nothing else; :class:`controllers.fall_arrest.FallArrestController` locks the
+rope once the harness has dropped ``safety.fall_threshold_m`` below its walking baseline.
+Both runs are scored on the torso's drop below its gait path after the fall starts, the
+rope force (peak, and slack time), and the torque.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bws_mj.loop import RunResult
+from bws_mj.params import ParamSet
+from bws_mj.results import prepare_out_dir, write_json
+from bws_mj.runner import run_and_save
+from bws_mj.scenarios import Scenario
+from controllers.base import make_controller
+from controllers.fall_arrest import FallArrestController
+
+#: Below this rope force [N] the rope counts as slack.
+SLACK_FORCE_N = 1.0
+
+
+def score(run: RunResult, fall_at_s: float) -> dict[str, Any]:
+    """Returns the fall metrics of one run (after the fall starts)."""
+    t = run["t_s"]
+    sel = t >= fall_at_s
+    drop = run["torso_z_ref_m"][sel] - run["torso_z_m"][sel]
+    f = run["force_N"][sel]
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    last = t >= t[-1] - 1.0
+    return {
+        "ended": run.metrics["ended"],
+        "max_drop_below_gait_m": float(np.max(drop)) if drop.size else None,
+        "drop_last_second_mean_m": float(np.mean((run["torso_z_ref_m"] - run["torso_z_m"])[last])),
+        "drop_last_second_range_m": float(np.ptp(run["torso_z_m"][last])),
+        "max_rope_force_N": float(np.max(f)) if f.size else None,
+        "slack_time_s": float(np.sum(f < SLACK_FORCE_N) * dt),
+        "max_abs_torque_after_fall_Nm": float(np.max(np.abs(run["torque_Nm"][sel]))) if f.size else None,
+    }
+
+
+def run_study(params: ParamSet, out: Path, *, controller: str = "model-based", rate_hz: float = 2000.0,
+              duration_s: float = 8.0, mcap: bool = True) -> dict[str, Any]:
+    """Runs the fall with and without the supervisor; writes safety.json, safety.md, safety.png."""
+    out = prepare_out_dir(out)
+    fall_at = params.multibody.fall_at_s
+    sc = Scenario("constant", "partial", duration_s)
+    dt = 1.0 / rate_hz
+    runs: dict[str, RunResult] = {}
+    tripped = None
+    for label in ("paper controller", "with fall arrest"):
+        ctrl = (make_controller(controller, params, dt) if label == "paper controller"
+                else FallArrestController(params, dt, controller))
+        runs[label] = run_and_save(params, sc, ctrl, plant="mujoco", control_rate_hz=rate_hz,
+                                   out=out / label.replace(" ", "_"), mcap=mcap,
+                                   plant_options={"fall": True}, log_rate_hz=1000.0)
+        if isinstance(ctrl, FallArrestController):
+            tripped = ctrl.tripped_at_s
+    scores = {k: score(r, fall_at) for k, r in runs.items()}
+    scores["with fall arrest"]["locked_at_s"] = tripped
+    mb, sp = params.multibody, params.safety
+    summary = {
+        "scenario": (f"MuJoCo plant, compliant patient of {mb.torso_mass_kg:g} kg, legs give way at "
+                     f"{fall_at:g} s over {mb.fall_duration_s:g} s (leg force x {mb.fall_leg_force_fraction:g}); "
+                     f"{controller}, partial compensation, constant {params.reference.constant_force_n:g} N, "
+                     f"{rate_hz:g} Hz, {duration_s:g} s"),
+        "threshold_m": sp.fall_threshold_m,
+        "runs": scores,
+    }
+    write_json(out / "safety.json", summary)
+    _plot(out / "safety.png", runs, fall_at, tripped)
+    fmt = lambda v, u="": "n/a" if v is None else f"{v:.3g}{u}"  # noqa: E731
+    lines = ["# Fall study", "", summary["scenario"] + ".", "",
+             "| run | ended | max drop below gait path | mean drop, last 1 s | torso range, last 1 s | "
+             "max rope force | slack time | max \\|torque\\| after fall | locked at |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for k, s in scores.items():
+        lines.append(f"| {k} | {s['ended']} | {fmt(s['max_drop_below_gait_m'] * 100, ' cm')} | "
+                     f"{fmt(s['drop_last_second_mean_m'] * 100, ' cm')} | {fmt(s['drop_last_second_range_m'] * 100, ' cm')} | "
+                     f"{fmt(s['max_rope_force_N'], ' N')} | {fmt(s['slack_time_s'], ' s')} | "
+                     f"{fmt(s['max_abs_torque_after_fall_Nm'], ' N m')} | {fmt(s.get('locked_at_s'), ' s')} |")
+    lines += ["", f"The supervisor locks the rope once the harness height estimated from the motor angle and "
+              f"rope force has dropped {100 * sp.fall_threshold_m:g} cm below its walking baseline "
+              "(Andago's default); see controllers/fall_arrest.py.", "", "![fall study](safety.png)", ""]
+    (out / "safety.md").write_text("\n".join(lines), encoding="utf-8")
+    return summary
+
+
+def _plot(path: Path, runs: dict[str, RunResult], fall_at: float, tripped: float | None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for (label, r), color in zip(runs.items(), ("tab:red", "tab:blue")):
+        ax[0].plot(r["t_s"], 100 * r["torso_z_m"], color=color, lw=0.9, label=label)
+        ax[1].plot(r["t_s"], r["force_N"], color=color, lw=0.9)
+        ax[2].plot(r["t_s"], r["torque_Nm"], color=color, lw=0.9)
+    r0 = next(iter(runs.values()))
+    ax[0].plot(r0["t_s"], 100 * r0["torso_z_ref_m"], "k--", lw=0.7, label="gait path z_p (101)")
+    for a in ax:
+        a.axvline(fall_at, color="grey", ls=":", lw=1)
+        if tripped is not None:
+            a.axvline(tripped, color="tab:blue", ls=":", lw=1)
+        a.grid(alpha=0.3)
+    ax[0].set_ylabel("torso height [cm]")
+    ax[1].set_ylabel("rope force [N]")
+    ax[2].set_ylabel("torque [N m]")
+    ax[2].set_xlabel("t [s]")
+    ax[0].legend(fontsize=8)
+    fig.suptitle("Legs give way (grey line); fall arrest locks the rope (blue line)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,45 @@
+"""bws safety: a patient whose legs give way, with the paper's controller alone and with fall arrest.
+
+Runs the MuJoCo plant with the compliant patient; the legs give way at multibody.fall_at_s.
+Writes DIR/safety.md, DIR/safety.json, DIR/safety.png and both runs' files.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from bws_mj.commands.common import positive_float
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("safety", help="fall study: paper controller vs fall arrest", description=__doc__)
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
+    p.add_argument("--params", type=Path, default=Path("rate_2khz"), metavar="FILE",
+                   help="TOML overrides or a shipped gain set (default %(default)s)")
+    p.add_argument("--controller", choices=("model-based", "adaptive", "force-integral"), default="model-based")
+    p.add_argument("--control-rate", type=positive_float, default=2000.0, metavar="HZ",
+                   help="control rate [Hz] (default %(default)s, for the rate_2khz gains)")
+    p.add_argument("--duration", type=positive_float, default=8.0, metavar="S", help="(default %(default)s)")
+    p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from analysis.safety import run_study
+    from bws_mj.errors import ScenarioError
+    from bws_mj.params import load_params
+
+    params = load_params(args.params)
+    if args.duration <= params.multibody.fall_at_s:
+        raise ScenarioError(f"--duration ({args.duration} s) must be longer than multibody.fall_at_s "
+                            f"({params.multibody.fall_at_s} s)")
+    s = run_study(params, args.out, controller=args.controller, rate_hz=args.control_rate,
+                  duration_s=args.duration, mcap=not args.no_mcap)
+    for name, r in s["runs"].items():
+        drop = r["max_drop_below_gait_m"]
+        print(f"{name}: max drop {100 * drop:.1f} cm below the gait path, max rope force "
+              f"{r['max_rope_force_N']:.0f} N, slack {r['slack_time_s']:.2f} s"
+              + (f", locked at {r['locked_at_s']:.3f} s" if r.get("locked_at_s") else ""))
+    print(f"report in {args.out}/safety.md")
+    return 0
