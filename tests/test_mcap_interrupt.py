@@ -49,6 +49,9 @@ def _start_and_stop(
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A shell without job control starts background jobs with SIGINT ignored, and the
+        # child would inherit that; give it the default so that Python installs its handler.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     mcap = out / "run.mcap"
     deadline = time.monotonic() + 60
