@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import threading
 from typing import Any
 
@@ -423,6 +424,17 @@ def substeps_for(params: ParamSet, period_s: float, substeps: int | None = None)
     return int(round(n))
 
 
+def _mujoco_warning(message: str) -> None:
+    print(f"MuJoCo warning: {message.strip()}", file=sys.stderr)
+
+
+def _route_mujoco_warnings() -> None:
+    """Sends MuJoCo's warnings to stderr (by default it also writes MUJOCO_LOG.TXT into the
+    working directory, outside --out)."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_mujoco_warning)
+
+
 class MujocoPlant:
     """Returns the MuJoCo plant: the device of mjcf/bws.xml patched from ``params``.
 
@@ -448,6 +460,7 @@ class MujocoPlant:
         self.options = {**eff, "seed": self.seed}
         self.substeps = substeps_for(params, self.period_s, substeps)
         self.timestep_s = self.period_s / self.substeps
+        _route_mujoco_warnings()
         self.model = mjcf_build.build_model(params, options=self.model_options)
         m = self.model
         m.opt.timestep = self.timestep_s

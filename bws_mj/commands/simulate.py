@@ -27,12 +27,15 @@ def run(args: argparse.Namespace) -> int:
         plant_options=plant_options_from_args(args), seed=args.seed, argv=args.argv,
     )
     m = result.metrics
-    fmt = lambda v: "n/a (window empty)" if v is None else f"{v:.3f}"  # noqa: E731
+    w0, w1 = m["evaluation_window_s"]
+    if m["window_empty"]:
+        errors = f"evaluation window (t >= {w0:g} s) not reached"
+    else:
+        errors = (f"max |F error| {m['max_force_error_N']:.3f} N, rms {m['rms_force_error_N']:.3f} N "
+                  f"over t = {w0:g}-{w1:g} s")
     print(
         f"{m['ended']}: {m['controller']} on {m['plant']}, {m['reference']}/{m['compensation']}, "
-        f"{m['simulated_s']:.3f} s at {m['control_rate_hz']:g} Hz; "
-        f"max |F error| {fmt(m['max_force_error_N'])} N, rms {fmt(m['rms_force_error_N'])} N "
-        f"over {m['evaluation_window_s'][0]:g}-{m['evaluation_window_s'][1]:g} s; "
+        f"{m['simulated_s']:.3f} s at {m['control_rate_hz']:g} Hz; {errors}; "
         f"wall {m['wall_time_s']:.2f} s -> {args.out}"
     )
     if not m["stable"]:
