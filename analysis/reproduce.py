@@ -157,7 +157,17 @@ def evaluate_claims(runs: dict[tuple[str, str], RunResult], params: ParamSet) ->
         cross = float(tt[-1] + a4[-1] / -slope) if slope < 0 else None
         if cross is not None and cross > 10 * tt[-1]:
             cross = None  # no drift worth naming within ten run lengths
+        # The sampled loop with the estimates frozen where the run ended (bws_mj.stability).
+        rho_end = None
+        if finite:
+            from bws_mj.stability import sampled_map
+
+            J = sampled_map(params, "adaptive", r.metrics["control_rate_hz"], estimates=ah[-1])
+            lam = np.linalg.eigvals(J)
+            fast = lam[np.abs(lam - 1.0) > 0.01]  # leave out the slow poles at -Lambda, -k_s/b_s
+            rho_end = float(np.max(np.abs(fast))) if fast.size else None
         nums[comp] = {
+            "fast_mode_radius_at_final_estimates": rho_end,
             "max_ratio_to_bound": float(np.max(np.abs(ah) / bound)) if finite else None,
             "a_hat_4_final": float(a4[-1]),
             "a_hat_4_slope_per_s": slope,
@@ -173,6 +183,16 @@ def evaluate_claims(runs: dict[tuple[str, str], RunResult], params: ParamSet) ->
                         f"~{nums[c]['a_hat_4_projected_zero_s']:.0f} s)" for c in drift)
             + "; nothing in (A11) stops it (PAPER_NOTES.md), so boundedness is not guaranteed for longer runs"
         )
+        near = [c for c in drift if (nums[c]["fast_mode_radius_at_final_estimates"] or 0) > 0.99]
+        if near:
+            reason += (
+                ". Well before zero the sampled loop itself gives way: with the estimates frozen where "
+                "the run ended, the radius of its fast modes is "
+                + ", ".join(f"{nums[c]['fast_mode_radius_at_final_estimates']:.4f} ({c})" for c in near)
+                + " at this control rate (1 is the stability limit), so a slightly longer run diverges "
+                "(try `bws simulate --controller adaptive --compensation none --duration 22`; "
+                "`bws stability --adaptive-safety` finds the floor of a_hat_4 at which that happens)"
+            )
     claims.append({
         "claim": "Parameter estimates remain bounded (Fig. 10)",
         "criterion": f"every a_hat_i finite and |a_hat_i| <= {BOUNDED_FACTOR:g} x max(|a_i|, |a_hat_i(0)|) over the run",
