@@ -33,7 +33,6 @@ from bws_mj.lumped import LumpedPlant, state_space
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir, write_json
 from bws_mj.scenarios import COMPENSATIONS, REFERENCES, Scenario
-from controllers import kernel
 from controllers.base import CONTROLLERS, Controller
 
 PlantFactory = Callable[..., Any]

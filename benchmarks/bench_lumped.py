@@ -64,7 +64,7 @@ def main(argv=None) -> None:
     walls = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        r = simulate(params, sc, "model-based", control_rate_hz=rate, progress=False)
+        simulate(params, sc, "model-based", control_rate_hz=rate, progress=False)
         walls.append(time.perf_counter() - t0)
     med = statistics.median(walls)
     print(f"scenario: paper Section 7, model-based, full compensation, constant 300 N, 20 s, {rate:g} Hz "

@@ -11,7 +11,7 @@ import numpy as np
 
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet
-from controllers import kernel, kernel_force_integral
+from controllers import kernel_force_integral
 from controllers.base import Controller
 
 
