@@ -145,7 +145,7 @@ def bookkeep(k, t, meas, ref, zp, extra, out, cstate, log, log_every, acc, win0,
     return abs(f) > DIVERGE_FORCE_N or abs(meas[0]) > DIVERGE_ANGLE_RAD
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # nogil: a writer thread logs the last chunk meanwhile
 def run_lumped_chunk(
     Phi, Gu, Gz, Gs, kl, r, x, cfg, cstate, sv, dt, k0, k1, log, log_every, acc, win0, win1
 ):  # pragma: no cover - compiled
@@ -180,6 +180,43 @@ def run_lumped_chunk(
         torso(t + dt, sv, zp1)
         lumped_step(Phi, Gu, Gz, Gs, x, u, zp[0], zp1[0])
     return -1
+
+
+class _RowWriter:
+    """Hands each chunk's rows to ``on_rows`` in a writer thread, in order, one at a time.
+
+    The next chunk is computed meanwhile (the compiled loops and mj_step release the GIL),
+    so logging costs little wall time on a second core. ``submit`` waits for the previous
+    batch first; ``close`` waits for the last one, even through an interrupt, so that every
+    row computed is written before the run returns.
+    """
+
+    def __init__(self, on_rows: Callable[[np.ndarray], None]):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bws-log")
+        self._on_rows = on_rows
+        self._pending = None
+
+    def submit(self, rows: np.ndarray) -> None:
+        self._wait()
+        self._pending = self._pool.submit(self._on_rows, rows)
+
+    def _wait(self) -> None:
+        if self._pending is not None:
+            fut, self._pending = self._pending, None
+            fut.result()
+
+    def close(self) -> None:
+        try:
+            while True:
+                try:
+                    self._wait()
+                    break
+                except KeyboardInterrupt:  # the batch is still written; the run ends anyway
+                    continue
+        finally:
+            self._pool.shutdown(wait=True)
 
 
 def run_plant_chunk(
@@ -339,6 +376,7 @@ def simulate(
         raise KeyboardInterrupt
 
     old_term = None
+    writer = _RowWriter(on_rows) if on_rows is not None else None
     try:
         old_term = signal.signal(signal.SIGTERM, _on_term)
     except ValueError:  # not in the main thread
@@ -366,8 +404,8 @@ def simulate(
             # Progress is recorded before the rows are handed on, so that an interrupt inside
             # on_rows keeps the files in step (the MCAP never holds rows the CSV lacks).
             prev_rows, rows_done, k = rows_done, new_rows, k_end
-            if on_rows is not None and new_rows > prev_rows:
-                on_rows(log[prev_rows:new_rows])
+            if writer is not None and new_rows > prev_rows:
+                writer.submit(log[prev_rows:new_rows])
             if bar is not None:
                 bar.update(round(k_end * dt, 3) - bar.n)
             if diverged_at >= 0:
@@ -376,6 +414,8 @@ def simulate(
     except KeyboardInterrupt:
         ended = "interrupted"
     finally:
+        if writer is not None:
+            writer.close()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
         if bar is not None:
