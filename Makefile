@@ -6,7 +6,10 @@ OUT ?= out
 
 .PHONY: install reproduce test bench clean
 
-$(VENV)/.installed: pyproject.toml
+# Reinstalled whenever a packaged file changes (the install is a plain, non-editable one).
+SOURCES := pyproject.toml $(shell find bws_mj controllers analysis mjcf -type f \( -name '*.py' -o -name '*.xml' -o -name '*.toml' -o -name '*.typed' \) 2>/dev/null)
+
+$(VENV)/.installed: $(SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(VENV)/bin/python -m pip install --quiet '.[test]'
