@@ -170,8 +170,10 @@ def _agreement(lum: RunResult, oth: RunResult, f_set: float, label: str) -> tupl
         "rms_force_difference_N": _rms(df),
         "rms_angle_difference_rad": _rms(da),
         "motor_angle_range_rad": rng,
-        "lumped": {k: lum.metrics[k] for k in ("stable", "max_force_error_N", "rms_force_error_N")},
-        "mujoco": {k: oth.metrics[k] for k in ("stable", "max_force_error_N", "rms_force_error_N")},
+        "lumped": {k: lum.metrics[k] for k in ("stable", "ended", "simulated_s", "max_force_error_N",
+                                               "rms_force_error_N")},
+        "mujoco": {k: oth.metrics[k] for k in ("stable", "ended", "simulated_s", "max_force_error_N",
+                                               "rms_force_error_N")},
     }
     return checks, info
 
@@ -211,11 +213,16 @@ def open_loop(params, mj_params, make_plant, options, *, quick: bool) -> tuple[l
     amp = 0.05  # N m
     settle_s = 2.0 if quick else 3.0
     h_lumped = transfer_torque_to_force(params, freqs)
+    A, _, _ = state_space(params.device)
+    wait_s = 6.9 / float(np.min(np.abs(np.linalg.eigvals(A).real)))
     mags, phases = [], []
     for f in freqs:
         rate_f = float(min(100e3, max(10e3, 500 * f)))
         periods = 1 if f < 0.5 else (2 if f < 5 else 5)
-        dur = settle_s + periods / f
+        # After the fade-in, wait until the slowest open-loop mode (the ~2.9 Hz motor mode,
+        # decay rate sigma) has decayed to 0.1 % before fitting (full mode); quick mode skips
+        # the frequencies near that mode instead.
+        dur = settle_s + (0.0 if quick else wait_s) + periods / f
         # The sine fades in over the settling time (no start transient to wait out) from the
         # static state under the pretension.
         prog_f = lambda t, f=f: pre_torque + amp * _fade_in(t, settle_s) * math.sin(2 * math.pi * f * t)  # noqa: E731
@@ -591,6 +598,37 @@ def practical_params() -> ParamSet:
 PRACTICAL_RATE_HZ = 2000.0
 
 
+def _closed_loop_note(infos: list[dict[str, Any]]) -> str:
+    stopped = [i for i in infos if i["lumped"]["ended"] != "completed" or i["mujoco"]["ended"] != "completed"]
+    text = "Both plants with the same controller; a run that did not complete says when it stopped."
+    if not stopped:
+        return text + " Every run completed."
+    text += " Runs that stopped early: " + "; ".join(i["scenario"] for i in stopped) + "."
+    if all("adaptive, none compensation" in i["scenario"] for i in stopped):
+        text += (" Without torso compensation the paper's adaptive law drifts a_hat_4 down until the "
+                 "sampled loop at this rate loses stability (`bws reproduce`, claim 4; `bws stability "
+                 "--adaptive-safety`); the lumped run is at the same edge, so a small model difference "
+                 "decides which diverges first: a disagreement of stability margin, not of the plant models.")
+    return text
+
+
+def _closed_loop_markdown(infos: list[dict[str, Any]]) -> str:
+    fmt = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
+
+    def run(r):
+        end = "" if r["ended"] == "completed" else f" **{r['ended']} at {r['simulated_s']:.3f} s**"
+        return f"{fmt(r['max_force_error_N'])} / {fmt(r['rms_force_error_N'])}{end}"
+
+    lines = ["| scenario | RMS force difference [N] | RMS angle difference / range | lumped max / RMS F error [N] | MuJoCo max / RMS F error [N] |",
+             "|---|---|---|---|---|"]
+    for i in infos:
+        ratio = (i["rms_angle_difference_rad"] / i["motor_angle_range_rad"]
+                 if i["motor_angle_range_rad"] else None)
+        lines.append(f"| {i['scenario']} | {fmt(i['rms_force_difference_N'])} | {fmt(ratio)} | "
+                     f"{run(i['lumped'])} | {run(i['mujoco'])} |")
+    return "\n".join(lines)
+
+
 def _effects_markdown(rows: list[dict[str, Any]]) -> str:
     lines = ["| effect | lumped assumption it breaks | controller | stable | max \\|F error\\| [N] | change vs MuJoCo baseline [N] | RMS F error [N] | min F [N] |",
              "|---|---|---|---|---|---|---|---|"]
@@ -680,6 +718,7 @@ def _run_validation(out, *, quick, params, mujoco_params, make_plant, progress, 
             f"{fr['freqs_hz'][0]:g}-{fr['freqs_hz'][-1]:g} Hz around 0.4 N m pretension against the lumped H(jw) "
             f"(magnitude <= {FRF_MAG_TOL_DB} dB, phase <= {FRF_PHASE_TOL_DEG} deg); torso motion with the motor "
             "held by a stiff servo at 300 N." + (" **Quick mode: short horizons.**" if quick else "")),
+        "Closed-loop agreement": _closed_loop_note(cl_infos) + "\n\n" + _closed_loop_markdown(cl_infos),
         "Frequency response (motor torque to rope force)": "\n".join(
             ["| f [Hz] | lumped \\|H\\| [N/(N m)] | MuJoCo \\|H\\| | diff [dB] | lumped phase [deg] | MuJoCo phase | diff [deg] |",
              "|---|---|---|---|---|---|---|"]
