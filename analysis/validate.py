@@ -605,10 +605,14 @@ def _closed_loop_note(infos: list[dict[str, Any]]) -> str:
         return text + " Every run completed."
     text += " Runs that stopped early: " + "; ".join(i["scenario"] for i in stopped) + "."
     if all("adaptive, none compensation" in i["scenario"] for i in stopped):
-        text += (" Without torso compensation the paper's adaptive law drifts a_hat_4 down until the "
-                 "sampled loop at this rate loses stability (`bws reproduce`, claim 4; `bws stability "
-                 "--adaptive-safety`); the lumped run is at the same edge, so a small model difference "
-                 "decides which diverges first: a disagreement of stability margin, not of the plant models.")
+        text += (" Without torso compensation the paper's adaptive law runs close to the sampled "
+                 "stability limit at this rate: a_hat_4 drifts down (`bws reproduce`, claim 4) and a_hat_6 "
+                 "swings by a factor ~9 each stride (gamma_6 = 1.5e7); the lumped run itself diverges at "
+                 "t = 20.5 s. Where one plant diverges much earlier than the other, the two runs agree "
+                 "until a peak of a_hat_6 and part there; in such a marginal loop the small differences "
+                 "between the plants (MuJoCo's semi-implicit Euler step against the exact ZOH "
+                 "discretization; not the screw coupling: `--screw gear` diverges at the same time) decide. "
+                 "Which one does is not established here.")
     return text
 
 
