@@ -607,8 +607,8 @@ def _closed_loop_note(infos: list[dict[str, Any]]) -> str:
     if all("adaptive, none compensation" in i["scenario"] for i in stopped):
         text += (" Without torso compensation the paper's adaptive law runs close to the sampled "
                  "stability limit at this rate: a_hat_4 drifts down (`bws reproduce`, claim 4) and a_hat_6 "
-                 "swings by a factor ~9 each stride (gamma_6 = 1.5e7); the lumped run itself diverges at "
-                 "t = 20.5 s. Where one plant diverges much earlier than the other, the two runs agree "
+                 "swings widely each stride (large gamma_6); with Table 1 gains even the lumped run diverges "
+                 "just after 20 s. Where one plant diverges much earlier than the other, the two runs agree "
                  "until a peak of a_hat_6 and part there; in such a marginal loop the small differences "
                  "between the plants (MuJoCo's semi-implicit Euler step against the exact ZOH "
                  "discretization; not the screw coupling: `--screw gear` diverges at the same time) decide. "
