@@ -1136,19 +1136,19 @@ def _truncated_error(path: Path, sc: _Scan) -> McapError:
     )
 
 
+def _channel_infos(channels: Mapping[int, Any], schemas: Mapping[int, Any],
+                   counts: Mapping[int, int]) -> list[ChannelInfo]:
+    """Returns one ChannelInfo per channel id, in id order."""
+    out = []
+    for cid, ch in sorted(channels.items()):
+        schema = schemas.get(ch.schema_id)
+        out.append(ChannelInfo(ch.topic, schema.name if schema else "", schema.encoding if schema else "",
+                               ch.message_encoding, int(counts.get(cid, 0))))
+    return out
+
+
 def _info_from_scan(path: Path, size: int, sc: _Scan, complete: bool) -> McapInfo:
-    chans = []
-    for cid, ch in sorted(sc.channels.items()):
-        schema = sc.schemas.get(ch.schema_id)
-        chans.append(
-            ChannelInfo(
-                ch.topic,
-                schema.name if schema else "",
-                schema.encoding if schema else "",
-                ch.message_encoding,
-                sc.counts.get(cid, 0),
-            )
-        )
+    chans = _channel_infos(sc.channels, sc.schemas, sc.counts)
     return McapInfo(
         path=path,
         size_bytes=size,
@@ -1195,18 +1195,7 @@ def read_info(path: str | os.PathLike[str], *, recover: bool = False) -> McapInf
         sc = _scan(path)  # a valid file without summary: count by reading it through
         return _info_from_scan(path, size, sc, complete=True)
     st = summary.statistics
-    chans = []
-    for cid, ch in sorted(summary.channels.items()):
-        schema = summary.schemas.get(ch.schema_id)
-        chans.append(
-            ChannelInfo(
-                ch.topic,
-                schema.name if schema else "",
-                schema.encoding if schema else "",
-                ch.message_encoding,
-                int(st.channel_message_counts.get(cid, 0)),
-            )
-        )
+    chans = _channel_infos(summary.channels, summary.schemas, st.channel_message_counts)
     n = int(st.message_count)
     return McapInfo(
         path=path,
