@@ -62,3 +62,19 @@ def test_validate_quick_end_to_end(tmp_path):
     assert set(v.EFFECTS_STUDY) <= effects
     md = (out / "report.md").read_text()
     assert "Where the lumped model breaks" in md and "Validity envelope" in md
+
+
+def test_euler_lumped_plant_converges_to_the_exact_one():
+    import numpy as np
+
+    params = ParamSet()
+    dev = params.device
+    zp = np.zeros(3)
+    forces = []
+    for plant in (v.EulerLumpedPlant(dev, 1e-5), v.lumped_factory(params, 1e-5)):
+        plant.reset(zp)
+        for _ in range(2000):  # 20 ms under a 0.3 N m step: through the 99 Hz rope mode
+            plant.advance(0.3, 0.0, 0.0)
+        forces.append(plant.measure(zp)[2])
+    assert forces[0] == pytest.approx(forces[1], rel=0.02)
+    assert forces[0] != forces[1]  # a different scheme, not the same code
