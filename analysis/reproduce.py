@@ -13,6 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from analysis.plotting import save_figure
 from bws_mj.loop import RunResult
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir, write_json
@@ -213,11 +214,7 @@ def _plot(runs: dict[tuple[str, str], RunResult], params: ParamSet, out: Path) -
     colors = {"full": "tab:blue", "partial": "tab:orange", "none": "tab:green"}
 
     def save(fig, name):
-        p = out / name
-        fig.tight_layout()
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(save_figure(fig, out / name, dpi=110))
 
     # Fig. 5: the disturbance.
     r0 = runs[("model-based", "full")]

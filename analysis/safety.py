@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from analysis.plotting import save_figure
 from bws_mj.loop import RunResult
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir, write_json
@@ -117,6 +118,4 @@ def _plot(path: Path, runs: dict[str, RunResult], fall_at: float, tripped: float
     ax[2].set_xlabel("t [s]")
     ax[0].legend(fontsize=8)
     fig.suptitle("Legs give way (grey line); fall arrest locks the rope (blue line)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from analysis.plotting import save_figure
 from bws_mj.loop import RunResult, simulate
 from bws_mj.lumped import LumpedPlant, state_space
 from bws_mj.params import ParamSet
@@ -422,11 +423,7 @@ def plot_overlays(out: Path, runs: dict, open_info: dict) -> list[Path]:
     paths = []
 
     def save(fig, name):
-        p = out / name
-        fig.tight_layout()
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(save_figure(fig, out / name))
 
     cols = (("force_N", "rope force [N]"), ("motor_angle_rad", "motor angle [rad]"),
             ("torque_Nm", "torque [N m]"), ("force_error_N", "force error [N]"))
@@ -539,7 +536,7 @@ def effects_study(params: ParamSet, make_plant, *, quick: bool, rate_hz: float, 
                           f"{tag}_mujoco_baseline")
         rows.append({"effect": "none (lumped assumptions hold)", "breaks": "-", "controller": ctrl,
                      "lumped": _err(lum), "mujoco": _err(base[ctrl]), "change_max_force_error_N": 0.0,
-                     "scenario": _label(sc, rate_hz, label)})
+                     "scenario": _label(sc, params, rate_hz, label)})
     for name, (opts, breaks) in EFFECTS_STUDY.items():
         for ctrl in controllers:
             run = _run(params, sc, make_controller(ctrl, params, dt),
@@ -550,12 +547,12 @@ def effects_study(params: ParamSet, make_plant, *, quick: bool, rate_hz: float, 
                       else e["max_force_error_N"] - b["max_force_error_N"])
             rows.append({"effect": name, "breaks": breaks, "controller": ctrl, "mujoco": e,
                          "baseline_mujoco": b, "change_max_force_error_N": change,
-                         "scenario": _label(sc, rate_hz, label)})
+                         "scenario": _label(sc, params, rate_hz, label)})
     return rows
 
 
-def _label(sc: Scenario, rate_hz: float, label: str) -> str:
-    w0, w1 = sc.evaluation_window(ParamSet())
+def _label(sc: Scenario, params: ParamSet, rate_hz: float, label: str) -> str:
+    w0, w1 = sc.evaluation_window(params)
     return (f"{label}, {sc.reference} 300 N, {sc.compensation} compensation, {sc.duration_s:g} s at "
             f"{rate_hz:g} Hz, errors over t = {w0:g}-{w1:g} s")
 
@@ -625,11 +622,7 @@ def plot_envelope(out: Path, env: dict[str, Any]) -> Path:
     ax.set_ylabel("torso excursion, peak to peak [cm]")
     ax.set_title(f"Validity envelope, {env['name']} (✓: within {100 * env['fraction']:g} %)\n"
                  f"{env['controller']}, partial, {env['rate_hz']:g} Hz", fontsize=10)
-    p = out / f"envelope_{env['name'].replace(' ', '_')}.png"
-    fig.tight_layout()
-    fig.savefig(p, dpi=100)
-    plt.close(fig)
-    return p
+    return save_figure(fig, out / f"envelope_{env['name'].replace(' ', '_')}.png")
 
 
 def practical_params() -> ParamSet:

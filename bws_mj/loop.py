@@ -289,10 +289,6 @@ def stable_default_rate_hz(params: ParamSet, controller: str) -> float:
     return default_control_rate_hz(params, controller)
 
 
-def _window(scenario: Scenario, params: ParamSet) -> tuple[float, float]:
-    return scenario.evaluation_window(params)
-
-
 def simulate(
     params: ParamSet,
     scenario: Scenario,
@@ -331,7 +327,7 @@ def simulate(
     log = np.full((n_rows, N_COLS), np.nan)
     acc = np.zeros(ACC_SIZE)
     acc[A_MIN_F] = np.inf
-    win0, win1 = _window(scenario, params)
+    win0, win1 = scenario.evaluation_window(params)
     sv = scenario.vector(params)
 
     ctrl = controller if isinstance(controller, Controller) else make_controller(controller, params, dt)

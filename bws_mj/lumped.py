@@ -10,7 +10,6 @@ state vector of the task form: xt = [theta_a, theta_p, theta_a', theta_p'].
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numba
@@ -174,9 +173,3 @@ class LumpedPlant:
         d = self.disc
         lumped_step(d.Phi, d.Gu, d.Gz, d.Gs, self.x, float(u), float(z0), float(z1))
 
-
-def passive_frequency_hz(dev: DeviceParams) -> float:
-    """Returns the natural frequency of trolley 2 with the motor held [Hz]."""
-    return math.sqrt(
-        (dev.spring_stiffness_n_per_m + 4 * dev.rope_stiffness_n_per_m) / dev.trolley2_mass_kg
-    ) / (2 * math.pi)
