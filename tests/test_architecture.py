@@ -130,3 +130,14 @@ def test_the_checker_sees_an_upward_import(tmp_path):
     bad.write_text("from bws_mj.loop import simulate\nimport analysis.reproduce\n")
     assert imports("controllers.x", bad) >= {"bws_mj.loop", "analysis.reproduce"}
     assert layer("bws_mj.loop")[0] > layer("controllers.x")[0]
+
+
+def test_every_python_package_is_installed():
+    # The install lists its packages by name (pyproject.toml [tool.setuptools] packages): a
+    # package missing there is absent from the installed wheel, although every test that
+    # imports the source tree passes.
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {module_name(p) for pkg in PACKAGES for p in (ROOT / pkg).rglob("__init__.py")}
+    assert found - listed == set(), f"packages not in pyproject.toml: {sorted(found - listed)}"

@@ -1,0 +1,228 @@
+"""The sections only the MuJoCo model has: the multibody mechanism and the sectioned rope."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from bws_mj.errors import ParameterError
+from bws_mj.params.fields import FINITE, NONNEGATIVE, _f, _validate
+
+
+@dataclass(frozen=True)
+class MultibodyParams:
+    """Returns the parameters only the MuJoCo model has (each assumed, with its reason)."""
+
+    trolley1_mass_kg: float = _f(
+        2.0,
+        "kg",
+        "assumed: a ball-screw nut carriage; J_rotor = I_Z - m_1 r^2 keeps the reduced inertia I_Z",
+    )
+    timestep_s: float = _f(
+        0.0,
+        "s",
+        "physics step of the MuJoCo plant, a whole fraction of the control period; 0 means "
+        "automatic: the fewest whole substeps per period with a step <= max_timestep_s "
+        "(one step per period at the Table 1 rate of 500 kHz)",
+        NONNEGATIVE,
+    )
+    max_timestep_s: float = _f(
+        5.0e-5,
+        "s",
+        "numerical choice (issue 3): MuJoCo's semi-implicit Euler matches the exact lumped ZOH "
+        "within 0.12 N RMS of rope force for the 1, 2 and 5 kHz gain sets at h <= 50 us; at "
+        "h = 100 us the 1 kHz set diverges from it (rope goes slack), at 250-500 us the 2 kHz set",
+    )
+    screw_friction_nm: float = _f(
+        0.02,
+        "N m",
+        "assumed: drag torque of a preloaded ball screw of this size (catalogue order 0.01-0.05 N m); "
+        "Coulomb friction on the rotor, only with the friction effect",
+        NONNEGATIVE,
+    )
+    rail_friction_n: float = _f(
+        2.0,
+        "N",
+        "assumed: Coulomb friction of a linear-guide carriage (mu ~ 0.005 plus seal drag), per "
+        "trolley, only with the friction effect",
+        NONNEGATIVE,
+    )
+    rope_damping_ns_per_m: float = _f(
+        100.0,
+        "N s/m",
+        "assumed: polyester rope, about 3 % damping of the 99 Hz trolley-2 mode (4 b_l / (2 m_w w)); "
+        "acts only while the rope is taut, only with the rope-damping effect",
+        NONNEGATIVE,
+    )
+    servo_torque_limit_nm: float = _f(
+        3.8,
+        "N m",
+        "assumed: peak torque of a 400 W AC servo (1.27 N m rated, 3x peak); the paper gives none; "
+        "only with the torque-limit effect",
+    )
+    force_noise_std_n: float = _f(
+        0.5,
+        "N",
+        "assumed: load-cell noise, 0.1 % of a 500 N range; Gaussian, seeded; only with the "
+        "force-noise effect",
+        NONNEGATIVE,
+    )
+    force_quantum_n: float = _f(
+        0.12,
+        "N",
+        "assumed: one count of a 12-bit converter over 500 N; only with the force-quantization effect",
+    )
+    torso_mass_kg: float = _f(
+        75.0,
+        "kg",
+        "assumed: adult patient body mass (300 N then unloads 41 %); compliant patient only",
+    )
+    leg_stiffness_n_per_m: float = _f(
+        20000.0,
+        "N/m",
+        "assumed: vertical leg stiffness in walking, order 10-30 kN/m; compliant patient only",
+    )
+    leg_damping_ns_per_m: float = _f(
+        600.0,
+        "N s/m",
+        "assumed: about 0.25 of critical damping of torso mass on the legs; compliant patient only",
+        NONNEGATIVE,
+    )
+    fall_at_s: float = _f(
+        3.0, "s", "assumed: when the legs give way in the fall scenario (--fall, bws safety)", NONNEGATIVE
+    )
+    fall_duration_s: float = _f(0.2, "s", "assumed: how long the legs take to give way (a knee buckling)")
+    fall_leg_force_fraction: float = _f(
+        0.0, "-", "assumed: share of the gait's leg force left after the fall (0: the legs carry nothing)",
+        NONNEGATIVE,
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self, "multibody")
+        if self.fall_leg_force_fraction > 1.0:
+            raise ParameterError(
+                f"multibody.fall_leg_force_fraction must be in [0, 1], got {self.fall_leg_force_fraction!r}"
+            )
+
+
+@dataclass(frozen=True)
+class RopeParams:
+    """Returns the parameters of the MuJoCo plant's sectioned rope (``--rope sectioned``,
+    issue 16): pulley material, bearing friction and the fibre-rope law.
+
+    The rope's axial stiffness EA is not a field: it is k_l L0 (``device.rope_stiffness_n_per_m``
+    times the compiled rope length), so that with every rope effect off the sectioned rope
+    is the Table 1 rope. Pulley sizes come from the layout (``mjcf/bws.xml``).
+    """
+
+    pulley_density_kg_m3: float = _f(
+        2700.0, "kg/m^3",
+        "aluminium alloy (handbook density of 6061/6082, 2.70 g/cm^3); each pulley a solid disc "
+        "of the layout's radius and width: I = m r^2 / 2 (40 mm x 24 mm: 0.326 kg, 2.6e-4 kg m^2)",
+    )
+    bearing_friction_nm: float = _f(
+        0.005, "N m",
+        "assumed: Coulomb torque of a pulley's ball bearings, SKF's simplified model M = 0.5 mu P d "
+        "with mu = 0.0015 (deep-groove ball bearing), P ~ 600 N (twice the set force), bore "
+        "d = 10 mm: 4.5e-3 N m; only with the bearing-friction effect",
+    )
+    bearing_viscous_nms: float = _f(
+        1.0e-5, "N m s/rad",
+        "assumed: viscous drag of a greased, sealed pulley bearing (2.5e-5 N m at the 2.5 rad/s "
+        "a 40 mm pulley turns at 0.1 m/s of rope); only with the bearing-friction effect",
+    )
+    capstan_mu: float = _f(
+        0.15, "-",
+        "assumed: friction coefficient of a polyester rope in an aluminium pulley groove (dry "
+        "textile on metal, order 0.1-0.2); slip when T_high / T_low > exp(mu theta), theta the "
+        "wrap angle (pi on the moving pulley, pi/2 on the fixed one); only with capstan slip",
+        NONNEGATIVE,
+    )
+    fibre_alpha: float = _f(
+        11.6, "-",
+        "Syrope / DNV form of a polyester rope's dynamic stiffness K_rd = EA_dyn / MBS = "
+        "alpha + beta T_mean[% MBS]: intercept from NREL MoorPy's line-property library "
+        "(moorpy/library/MoorProps_default.yaml, lineProps.polyester.EAd_MBL = 11.6, a public "
+        "dataset for polyester mooring ropes; the primary Syrope / DNV-RP-E305 test data were "
+        "not reachable here); dimensionless, so it is taken over to the BWS rope unchanged",
+    )
+    fibre_beta_per_pct: float = _f(
+        0.40, "1/%MBS",
+        "slope beta of the same law (A = alpha MBS [N], B = 100 beta [-] in K_dyn = A + B T_mean): "
+        "MoorPy's lineProps.polyester.EAd_MBL_Lm = 40.0 per fraction of MBS (0.40 per %MBS), "
+        "same file; may be negative while K stays > 0 up to MBS",
+        FINITE,
+    )
+    mbs_n: float = _f(
+        2.1263e5, "N",
+        "scaled, not a catalogue value: the minimum breaking strength that makes the fibre law's "
+        "EA_dyn at the 300 N set force (reference.constant_force_n) equal the Table 1 rope, "
+        "k_l L0 = 2.4785e6 N (alpha MBS + 100 beta 300 N); a real 6 mm polyester rope (MoorPy "
+        "MBL_d2 = 308e6 N/m^2: 11.1 kN) would have EA_dyn = 1.41e5 N, k = 5.7e4 N/m, 17x softer "
+        "than Table 1's k_l",
+    )
+    mean_tension_time_s: float = _f(
+        5.0, "s",
+        "assumed: time constant of the running mean tension T_mean of the fibre law (five "
+        "gait cycles of 1 s), a first-order low-pass of each section's tension",
+    )
+    permanent_strain_at_mbs: float = _f(
+        0.08, "-",
+        "assumed: permanent (construction + polymer) strain eps_p = this x T_max_mean / MBS, "
+        "T_max_mean the highest mean tension seen; the order of the working strain a bedded-in "
+        "polyester rope shows (Flory and Ahjem's change-in-length properties: a few % at 20-30 % "
+        "MBS); only with the permanent-elongation effect",
+        NONNEGATIVE,
+    )
+
+    diameter_m: float = _f(
+        0.006, "m",
+        "assumed: a 6 mm braided polyester rope, the size a BWS of this force needs (MBS of "
+        "6 mm polyester ~7 kN, 20 x the 300 N set force); with rope mass only: linear density "
+        "rho_fibre pi d^2 / 4 x fill_factor",
+    )
+    fibre_density_kg_m3: float = _f(
+        1380.0, "kg/m^3",
+        "polyester (PET) fibre density, specific gravity 1.38 (MoorPy's "
+        "lineProps.polyester.density, moorpy/library/MoorProps_default.yaml); with rope mass only",
+    )
+    fill_factor: float = _f(
+        0.6265, "-",
+        "fraction of the rope's circular cross-section that is fibre: MoorPy's polyester "
+        "mass_d2 = 679 kg/m/m^2 over 1380 kg/m^3 x pi / 4 (same file): 0.0244 kg/m at 6 mm; "
+        "with rope mass only",
+    )
+    mass_segments: float = _f(
+        4.0, "-",
+        "numerical choice: segments of each rope section with rope mass (N - 1 lumped masses "
+        "between them, a whole number 2..8); halving the segments (4 -> 8) changes the "
+        "closed-loop maximum force error by < 1 % (tests/test_rope_mass.py)",
+    )
+
+    def linear_density_kg_m(self) -> float:
+        """Returns the rope's mass per length [kg/m]: rho_fibre pi d^2 / 4 x fill factor."""
+        return self.fibre_density_kg_m3 * math.pi * self.diameter_m ** 2 / 4.0 * self.fill_factor
+
+    def __post_init__(self) -> None:
+        _validate(self, "rope")
+        n = self.mass_segments
+        if n != int(n) or not 2 <= n <= 8:
+            raise ParameterError(f"rope.mass_segments must be a whole number in [2, 8], got {n!r}")
+        if self.fill_factor > 1.0:
+            raise ParameterError(f"rope.fill_factor must be in (0, 1], got {self.fill_factor!r}")
+        if self.capstan_mu > 2.0:
+            raise ParameterError(f"rope.capstan_mu must be in [0, 2], got {self.capstan_mu!r}")
+        low = self.fibre_alpha + 100.0 * self.fibre_beta_per_pct  # K_rd at T_mean = MBS
+        if self.fibre_alpha <= 0.0 or low <= 0.0:
+            raise ParameterError(
+                f"rope.fibre_alpha = {self.fibre_alpha!r} and rope.fibre_beta_per_pct = "
+                f"{self.fibre_beta_per_pct!r} give a fibre-law stiffness K_rd = alpha + beta T[%MBS] "
+                f"of {min(self.fibre_alpha, low):.4g} <= 0 over the operating tensions 0..MBS; "
+                "valid: alpha > 0 and alpha + 100 beta > 0"
+            )
+
+    def fibre_ab(self) -> tuple[float, float]:
+        """Returns (A [N], B [-]) of K_dyn = EA_dyn = A + B T_mean."""
+        return self.fibre_alpha * self.mbs_n, 100.0 * self.fibre_beta_per_pct
+
+
