@@ -433,26 +433,56 @@ def search_on_rope(
     plant_options: dict[str, Any] | None = None,
     radius_target: float = RADIUS_TARGET,
     n_grid: int = 10,
-    max_candidates: int = 80,
+    max_candidates: int | None = 80,
+    robust_to_delay: bool = False,
+    perturbations: Sequence[float | None] = (None,),
+    max_found: int | None = None,
 ) -> list[dict[str, Any]]:
     """Returns model-based candidates that hold radius_target on the sectioned rope, best
     (smallest predicted error, then radius) first: the lumped grid of :func:`search` (its
     radius target relaxed to 0.999, so that sets the lumped map finds slow are kept), each
     re-checked by the MuJoCo plant's sampled map with the rope and pulley modes
     (:func:`bws_mj.stability.spectral_radius_mujoco` on ``plant_options``, default
-    ROPE_DESIGN_PLANT) and by the tendon rope's, both <= radius_target."""
+    ROPE_DESIGN_PLANT) and by the tendon rope's, both <= radius_target.
+
+    ``max_candidates``: how many of the lumped grid's best-predicted candidates are
+    re-checked (None: all). ``max_found``: stop once that many have passed (they are met
+    in order of predicted error, so the first is the best; None: check all).
+    ``robust_to_delay``: the lumped grid is :func:`search`'s with the delay (radius_target
+    with and without it, as the ``*_delay_robust`` sets) and both MuJoCo maps are checked
+    also with the plant's one-period measurement delay. ``perturbations``: the sizes of the
+    central differences each MuJoCo radius is taken at (None: the default
+    stability.MUJOCO_PERTURBATION); the sectioned rope's map can be ill-conditioned, so a
+    radius that holds at two sizes is one to trust. The radii reported are the largest
+    over delay and perturbation.
+    """
     base = base or ParamSet()
     opts = dict(ROPE_DESIGN_PLANT if plant_options is None else plant_options)
-    lumped = search(rate_hz, base=base, radius_target=0.999, n_grid=n_grid)
+    lumped = search(rate_hz, base=base, radius_target=radius_target if robust_to_delay else 0.999,
+                    n_grid=n_grid, robust_to_delay=robust_to_delay)
     lumped.sort(key=lambda c: c["predicted_error_N"])
-    out = []
+    delays = (False, True) if robust_to_delay else (False,)
+
+    def radius(p: ParamSet, o: dict[str, Any]) -> float:
+        """Returns the largest radius over delays and perturbations (stops above target)."""
+        worst = 0.0
+        for d, eps in itertools.product(delays, perturbations):
+            worst = max(worst, st.spectral_radius_mujoco(
+                p, "model-based", rate_hz, {**o, "measurement_delay": d}, perturbation=eps))
+            if worst > radius_target:
+                break
+        return worst
+
+    out: list[dict[str, Any]] = []
     for c in lumped[:max_candidates]:
         p = _with_gains(base, c["lambda_a"], c["k_da"], c["lambda_p"], c["k_dp"])
-        rho = st.spectral_radius_mujoco(p, "model-based", rate_hz, opts)
+        rho = radius(p, opts)
         if rho > radius_target:
             continue
-        rho_t = st.spectral_radius_mujoco(p, "model-based", rate_hz, {})
+        rho_t = radius(p, {})
         if rho_t <= radius_target:
             out.append({**c, "lumped_radius": c["radius"], "rope_radius": rho,
                         "tendon_radius": rho_t})
+            if max_found is not None and len(out) >= max_found:
+                break
     return sorted(out, key=lambda c: (c["predicted_error_N"], c["rope_radius"]))

@@ -454,6 +454,7 @@ def sampled_map_mujoco(
     estimates: np.ndarray | None = None,
     *,
     controller_params: ParamSet | None = None,
+    perturbation: float | None = None,
 ) -> tuple[np.ndarray, list[str]]:
     """Returns (J, labels): the one-period map of the sampled closed loop with the MuJoCo
     plant (:class:`bws_mj.plants.mujoco.plant.MujocoPlant` with ``plant_options``; the rope
@@ -466,7 +467,9 @@ def sampled_map_mujoco(
     simulation runs: a pulley's inertia between stiff rope sections, the rope's axial modes
     and the physics substeps are in it, where the lumped map has none of them.
     ``controller_params`` builds the controller from other parameters than the plant's
-    (e.g. its k_l against a rope of another stiffness).
+    (e.g. its k_l against a rope of another stiffness). ``perturbation``: the size of the
+    central differences (default MUJOCO_PERTURBATION). With the plant's measurement delay
+    the measurement it holds ([theta_a, theta_a', F, F'] of the previous period) is state too.
     """
     from bws_mj.plants.mujoco import kernels as K
     from bws_mj.plants.mujoco.plant import MujocoPlant
@@ -481,10 +484,15 @@ def sampled_map_mujoco(
     m.opt.iterations = max(int(m.opt.iterations), 200)
     ctrl, extra = _frozen_controller(controller, controller_params or params, dt, estimates)
     plant.reset(np.zeros(3))
+    delayed = plant.pcfg[K.P_DELAY] != 0.0
+    if delayed:  # the held measurement (state below) is the one taken at rest
+        plant.measure(np.zeros(3))
     base_q, base_v = d.qpos.copy(), d.qvel.copy()
     base_p = plant.pstate.copy()
     nseg = int(plant.pcfg[K.P_NSEG])
     pslots: list[int] = []
+    if delayed:  # measurement delay: the previous period's [theta_a, theta_a', F, F'] is state
+        pslots += list(range(K.S_PREV, K.S_PREV + 4))
     if nseg > 1:
         for i in range(3):
             for j in range(nseg - 1):
@@ -516,7 +524,7 @@ def sampled_map_mujoco(
                               _controller_state(ctrl, extra)])
         return out
 
-    eps = MUJOCO_PERTURBATION
+    eps = MUJOCO_PERTURBATION if perturbation is None else perturbation
     J = np.zeros((n, n))
     for i in range(n):
         z = np.zeros(n)
@@ -527,8 +535,9 @@ def sampled_map_mujoco(
 
 def spectral_radius_mujoco(params: ParamSet, controller: ControllerSpec, rate_hz: float,
                            plant_options: dict | None = None, *,
-                           controller_params: ParamSet | None = None) -> float:
+                           controller_params: ParamSet | None = None,
+                           perturbation: float | None = None) -> float:
     """Returns the spectral radius of :func:`sampled_map_mujoco` (< 1: stable)."""
     J, _ = sampled_map_mujoco(params, controller, rate_hz, plant_options,
-                              controller_params=controller_params)
+                              controller_params=controller_params, perturbation=perturbation)
     return float(np.max(np.abs(np.linalg.eigvals(J))))
