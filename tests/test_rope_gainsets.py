@@ -1,13 +1,21 @@
 """Shipped gain sets on the sectioned rope (issue 16): the MuJoCo plant's sampled-loop map
 by central differences (bws_mj.stability.sampled_map_mujoco) against the lumped map and
-against simulation; the rope-aware set rate_2khz_rope; the rope-stiffness-mismatch axis."""
+against simulation; the rope-aware sets (rate_2khz_rope, rate_5khz_rope,
+rate_5khz_delay_robust_rope, rate_1khz_paper_structure_rope); the map with the plant's
+measurement delay; the rope-stiffness-mismatch axis."""
 
 from __future__ import annotations
 
 import pytest
 
-from analysis.gain_design import RADIUS_TARGET, load_gainset
+from analysis.gain_design import (
+    MAX_ERROR_TARGET_N,
+    RADIUS_TARGET,
+    load_gainset,
+    predicted_max_error_n,
+)
 from analysis.validate.rope_checks import (
+    CHECK_PERTURBATION,
     ROPE_VARIANTS,
     _run,
     gainset_rope_markdown,
@@ -17,6 +25,7 @@ from bws_mj import stability as st
 
 PULLEYS = ROPE_VARIANTS["sections + pulleys"]
 ROPE = ROPE_VARIANTS["+ rope mass"]
+DELAY = {"measurement_delay": True}
 
 
 def test_mujoco_map_is_the_lumped_map_at_a_fine_step():
@@ -57,6 +66,57 @@ def test_radius_predicts_the_run_on_turning_pulleys():
     assert st.spectral_radius_mujoco(new.params, new.controller_spec(), 2000.0, {}) <= RADIUS_TARGET
     run = _run(new.params, "model-based", 2000.0, ROPE, True)
     assert run["stable"] and run["max_force_error_N"] < 15.0
+
+
+#: The rope-aware sets of issue 16 after rate_2khz_rope, each with the tendon-rope set it
+#: re-designs: (rope-aware, original).
+ROPE_SETS = (("rate_5khz_rope", "rate_5khz"),
+             ("rate_5khz_delay_robust_rope", "rate_5khz_delay_robust"),
+             ("rate_1khz_paper_structure_rope", "rate_1khz_paper_structure"))
+
+
+@pytest.mark.parametrize("new_name,old_name", ROPE_SETS)
+def test_rope_aware_set_holds_where_its_tendon_rope_set_does_not(new_name, old_name):
+    """On pulleys with rope damping and rope mass the original set's run grows; the
+    rope-aware one keeps radius <= 0.98 there and on the tendon rope at both perturbation
+    sizes (and with the measurement delay where it claims that), and its runs stay within
+    the lumped prediction of its force error (and the 15 N target where it predicts that)."""
+    old, new = load_gainset(old_name), load_gainset(new_name)
+    rate = new.control_rate_hz
+    assert old.control_rate_hz == rate and new.robust_to_delay == old.robust_to_delay
+    assert not _run(old.params, "model-based", rate, ROPE, True)["stable"]
+    plants = [ROPE, {}] + ([{**ROPE, **DELAY}, DELAY] if new.robust_to_delay else [])
+    for opts in plants:
+        for eps in (None, CHECK_PERTURBATION):
+            rho = st.spectral_radius_mujoco(new.params, new.controller_spec(), rate, opts,
+                                            perturbation=eps)
+            assert rho <= RADIUS_TARGET, (opts, eps, rho)
+    bound = predicted_max_error_n(new.params)
+    for opts in plants:
+        run = _run(new.params, "model-based", rate, opts, True)
+        assert run["stable"] and run["max_force_error_N"] <= bound, (opts, run)
+    # What the headers claim: the 5 kHz sets meet the 15 N target, the 1 kHz one (shipped
+    # to show the paper structure's limit on the rope) does not.
+    assert (bound <= MAX_ERROR_TARGET_N) is (rate == 5000.0), bound
+
+
+def test_mujoco_map_with_the_measurement_delay():
+    """The plant's held measurement is four more states; on the tendon rope the radius with
+    the delay is the lumped delay map's (2 kHz, a set the delay barely moves), and it
+    predicts the runs at 5 kHz: rate_5khz grows with the delay, rate_5khz_delay_robust holds."""
+    gs = load_gainset("rate_2khz_delay_robust")
+    spec = gs.controller_spec()
+    _, lab0 = st.sampled_map_mujoco(gs.params, spec, 2000.0, {})
+    _, lab1 = st.sampled_map_mujoco(gs.params, spec, 2000.0, DELAY)
+    assert len(lab1) == len(lab0) + 4
+    lumped = st.spectral_radius(gs.params, spec, 2000.0, measurement_delay=True)
+    rho = st.spectral_radius_mujoco(gs.params, spec, 2000.0, DELAY)
+    assert rho == pytest.approx(lumped, abs=0.005)
+    for name, stable in (("rate_5khz", False), ("rate_5khz_delay_robust", True)):
+        gs = load_gainset(name)
+        rho = st.spectral_radius_mujoco(gs.params, gs.controller_spec(), 5000.0, DELAY)
+        assert (rho < 1.0) is stable, (name, rho)
+        assert _run(gs.params, "model-based", 5000.0, DELAY, True)["stable"] is stable
 
 
 def test_stiffer_rope_than_the_controller_thinks_breaks_the_model_based_set():
