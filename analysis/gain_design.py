@@ -37,6 +37,12 @@ Design procedure (issue 7, item 5), each step a function here:
    (multibody.servo_torque_limit_nm) with conditional-integration anti-windup, which
    holds |torque| <= 5 N m over the whole run, the start included.
 
+7. **Sectioned rope** (:func:`search_on_rope`, issue 16): a pulley's inertia between stiff
+   rope sections and the rope's own axial modes are not in the lumped map; the grid of
+   step 4 is re-checked by the MuJoCo plant's sampled map with them
+   (:func:`bws_mj.stability.spectral_radius_mujoco`), with the delay for the delay-robust
+   sets, which makes the ``*_rope`` sets.
+
 What limits the paper's structure (:func:`paper_structure_limit`): step 2 needs
 K_Dp |j w + Lambda_p| ~ K_Dp Lambda_p >= sum |d_k| / 15 N ~ 1.6; the sampled loop bounds
 that product (the two force poles -2K_Dp/a2 and -Lambda_p must both stay well inside the
