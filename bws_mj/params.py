@@ -727,7 +727,7 @@ class RopeParams:
     mass_segments: float = _f(
         4.0, "-",
         "numerical choice: segments of each rope section with rope mass (N - 1 lumped masses "
-        "between them, a whole number 2..8); halving the segments (4 -> 8) changes the "
+        "between them, a whole number 2..16); halving the segments (4 -> 8) changes the "
         "closed-loop maximum force error by < 1 % (tests/test_rope_mass.py)",
     )
 
@@ -738,8 +738,8 @@ class RopeParams:
     def __post_init__(self) -> None:
         _validate(self, "rope")
         n = self.mass_segments
-        if n != int(n) or not 2 <= n <= 8:
-            raise ParameterError(f"rope.mass_segments must be a whole number in [2, 8], got {n!r}")
+        if n != int(n) or not 2 <= n <= 16:
+            raise ParameterError(f"rope.mass_segments must be a whole number in [2, 16], got {n!r}")
         if self.fill_factor > 1.0:
             raise ParameterError(f"rope.fill_factor must be in (0, 1], got {self.fill_factor!r}")
         if self.capstan_mu > 2.0:

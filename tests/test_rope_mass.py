@@ -173,8 +173,8 @@ def test_end_masses_ride_on_trolley_2():
         ({"fibre_density_kg_m3": -1.0}, "rope.fibre_density_kg_m3 must be > 0"),
         ({"fill_factor": 0.0}, "rope.fill_factor must be > 0"),
         ({"fill_factor": 1.5}, "rope.fill_factor must be in (0, 1]"),
-        ({"mass_segments": 1.0}, "rope.mass_segments must be a whole number in [2, 8]"),
-        ({"mass_segments": 3.5}, "rope.mass_segments must be a whole number in [2, 8]"),
+        ({"mass_segments": 1.0}, "rope.mass_segments must be a whole number in [2, 16]"),
+        ({"mass_segments": 3.5}, "rope.mass_segments must be a whole number in [2, 16]"),
     ],
 )
 def test_bad_rope_mass_parameters_name_the_field(values, needle):

@@ -107,7 +107,7 @@ PCFG_SIZE = PCFG.size
     PCFG.index(name) for name, _ in PCFG_SLOTS)
 
 #: Most segments per section (rope mass), and the node slots that needs in pstate.
-MAX_SEG = 8
+MAX_SEG = 16
 NODE_SLOTS = 3 * (MAX_SEG - 1)
 #: Which end of each section is on the frame: +1 its drum end (sections 0 and 2: the
 #: anchor, the fixed pulley), -1 its harness end (section 1: the fixed pulley). A node's
@@ -137,13 +137,16 @@ PSTATE_SLOTS = (
     ("S_SLIP_1", ""),
     ("S_NODE", "rope mass: each node's distance from its section's fixed end [m] "
                "(MAX_SEG - 1 per section)"),
-    *((f"S_NODE_{i}", "") for i in range(1, 3 * 7)),
+    *((f"S_NODE_{i}", "") for i in range(1, 3 * (MAX_SEG - 1))),
     ("S_NODEV", "rope mass: each node's speed along its section [m/s]"),
-    *((f"S_NODEV_{i}", "") for i in range(1, 3 * 7)),
+    *((f"S_NODEV_{i}", "") for i in range(1, 3 * (MAX_SEG - 1))),
     ("S_ENDS", "rope mass: the runs' lengths [m] (3) and the pulleys' feeds [m] (2) the nodes "
                "were last advanced to"),
     ("S_ENDS_1", ""), ("S_ENDS_2", ""), ("S_ENDS_3", ""), ("S_ENDS_4", ""),
     ("S_NDUE", "rope mass: 1 when the bodies have stepped since the nodes were advanced"),
+    ("S_ENDV", "rope mass: the runs' rates [m/s] (3) and the pulleys' feed rates [m/s] (2) "
+               "over the step the nodes were last advanced by (the ends' path)"),
+    ("S_ENDV_1", ""), ("S_ENDV_2", ""), ("S_ENDV_3", ""), ("S_ENDV_4", ""),
 )
 PSTATE = Layout((tuple(name for name, _ in PSTATE_SLOTS),))
 PST_SIZE = PSTATE.size
@@ -152,7 +155,7 @@ PST_SIZE = PSTATE.size
     PSTATE.index(n) for n in ("S_K", "S_J", "S_Z0", "S_Z1", "S_ZD", "S_ZDD", "S_U", "S_DIV",
                               "S_KDIV", "S_K1", "S_HAVEPREV", "S_PREV", "S_ZP", "S_TMEAN",
                               "S_THIST", "S_SLIP", "S_NODE", "S_NODEV"))
-S_ENDS, S_NDUE = PSTATE.index("S_ENDS"), PSTATE.index("S_NDUE")
+S_ENDS, S_NDUE, S_ENDV = (PSTATE.index(n) for n in ("S_ENDS", "S_NDUE", "S_ENDV"))
 assert S_NODEV - S_NODE == NODE_SLOTS
 
 
@@ -348,9 +351,20 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
 @numba.njit(cache=True)
 def _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, segt, segr,
                   segk, sege):  # pragma: no cover
+    """Writes every segment's tension, elastic rate, stiffness and stretch (:func:`_segments`)
+    at the current state. With rope mass the ends move at their rates over the step the
+    nodes were last advanced by (S_ENDV), the rates the nodes' own motion came from: MuJoCo's
+    ``ten_velocity`` does not see the kinematic torso, and the period's z_p'(t) is not the
+    rate of its path within the period (z0 -> z1 linearly), a mismatch that a segment's
+    damping, n times stiffer than its section's, would multiply by n."""
     spans = np.empty(6)
     feeds = np.empty(4)
     _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
+    if pcfg[P_NSEG] > 1.0:
+        for i in range(3):
+            spans[3 + i] = pstate[S_ENDV + i]
+        feeds[2] = pstate[S_ENDV + 3]
+        feeds[3] = pstate[S_ENDV + 4]
     _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege)
 
 
@@ -469,6 +483,7 @@ def init_rope_nodes(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # 
             pstate[base + j - 1] = f * spans[i]
             pstate[base + NODE_SLOTS + j - 1] = f * spans[3 + i]
     _store_ends(pstate, spans, feeds)
+    _store_rates(pstate, spans, feeds)
     pstate[S_NDUE] = 0.0
 
 
@@ -478,6 +493,14 @@ def _store_ends(pstate, spans, feeds):  # pragma: no cover
         pstate[S_ENDS + i] = spans[i]
     pstate[S_ENDS + 3] = feeds[0]
     pstate[S_ENDS + 4] = feeds[1]
+
+
+@numba.njit(cache=True)
+def _store_rates(pstate, spans, feeds):  # pragma: no cover
+    for i in range(3):
+        pstate[S_ENDV + i] = spans[3 + i]
+    pstate[S_ENDV + 3] = feeds[2]
+    pstate[S_ENDV + 4] = feeds[3]
 
 
 @numba.njit(cache=True)
@@ -527,6 +550,7 @@ def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):
                 pstate[base + NODE_SLOTS + j - 1] = v
                 pstate[base + j - 1] += hr * v
     _store_ends(pstate, spans1, feeds1)
+    _store_rates(pstate, spans, feeds)
     pstate[S_NDUE] = 0.0
 
 
