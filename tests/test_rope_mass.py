@@ -27,9 +27,12 @@ P = ParamSet()
 MASS = {"rope": "sectioned", "rope_mass": True}
 
 
-def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6) -> tuple[float, float]:
+def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6,
+                   damping_ns_per_m: float | None = None) -> tuple[float, float]:
     """Returns (measured, analytic) first axial mode [Hz] of the harness section hanging from
-    the held fixed pulley with the compliant torso of mass M = m_rope / ratio at its end."""
+    the held fixed pulley with the compliant torso of mass M = m_rope / ratio at its end;
+    without rope damping (the nodes' explicit steps) or with b_l = ``damping_ns_per_m``
+    (their backward-Euler steps)."""
     rho_a = P.rope.linear_density_kg_m()
     probe = MujocoPlant(P, 5e-4, **MASS, pulley_inertia=True)
     length = probe.pcfg[K.P_LU2]
@@ -41,8 +44,12 @@ def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6) -> tuple[float,
                       "leg_damping_ns_per_m": 1e-12},
         "reference": {"constant_force_n": mass * -float(probe.model.opt.gravity[2])},
     })
+    damped = damping_ns_per_m is not None
+    if damped:
+        p = p.replace({"multibody": {"rope_damping_ns_per_m": damping_ns_per_m}})
     # Two-sided rope: a free oscillation around the hanging stretch need not stay taut.
-    pl = MujocoPlant(p, h, **MASS, pulley_inertia=True, compliant=True, rope_slack=False)
+    pl = MujocoPlant(p, h, **MASS, pulley_inertia=True, compliant=True, rope_slack=False,
+                     rope_damping=damped)
     m, d = pl.model, pl.data
     pl.reset(np.zeros(3))
     held = [(m.jnt_qposadr[m.joint(n).id], m.jnt_dofadr[m.joint(n).id])
@@ -80,6 +87,61 @@ def test_first_axial_mode_of_the_hanging_section(ratio):
         assert abs(measured / (analytic * math.sqrt(ratio) / _beta(ratio)) - 1.0) > 0.1
 
 
+@pytest.mark.parametrize("ratio", [1.0, 5.0])
+def test_first_axial_mode_with_backward_euler_nodes(ratio):
+    """With rope damping the nodes take backward-Euler steps (2 of 12.5 us at h = 25 us);
+    with a damping too small to matter (b_l = 1e-3 N s/m) the mode is the bar's within 5 %
+    at this coarse step too (measured +0.4 % and +0.9 %)."""
+    measured, analytic = _first_mode_hz(int(P.rope.mass_segments), ratio, h=2.5e-5,
+                                        damping_ns_per_m=1e-3)
+    assert measured == pytest.approx(analytic, rel=0.05)
+
+
+def _chain_energy(pl: MujocoPlant) -> float:
+    """Returns the rope nodes' kinetic energy, the segments' elastic energy and the nodes'
+    potential energy in gravity [J] (ends held)."""
+    pc, ps, d = pl.pcfg, pl.pstate, pl.data
+    n = int(pc[K.P_NSEG])
+    t, r, k, e = (np.zeros(3 * n) for _ in range(4))
+    K._all_segments(pc, ps, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0, 1.0, t, r, k, e)
+    energy = 0.5 * float(np.sum(k * e * e))
+    for i in range(3):
+        mass = pc[K.P_RHOA] * pc[K.P_LU0 + i] / n
+        for j in range(n - 1):
+            x = ps[K.S_NODE + i * (K.MAX_SEG - 1) + j]
+            v = ps[K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j]
+            energy += 0.5 * mass * v * v - mass * pc[K.P_GS0 + i] * x
+    return energy
+
+
+def test_backward_euler_nodes_never_gain_energy():
+    """Every body held, the two-sided damped rope's nodes knocked out of equilibrium: the
+    chain's energy falls at every physics step (backward Euler dissipates, never gains)."""
+    pl = MujocoPlant(P, 2.5e-5, **MASS, pulley_inertia=True, compliant=True, rope_slack=False,
+                     rope_damping=True)
+    m, d = pl.model, pl.data
+    pl.reset(np.zeros(3))
+    held = [(m.jnt_qposadr[m.joint(n).id], m.jnt_dofadr[m.joint(n).id])
+            for n in ("xw", "x1", "motor", "pulley_fixed_turn", "pulley_moving_turn", "torso_z")]
+    q0 = [float(d.qpos[q]) for q, _ in held]
+    n = int(pl.pcfg[K.P_NSEG])
+    for i in range(3):
+        for j in range(n - 1):
+            pl.pstate[K.S_NODE + i * (K.MAX_SEG - 1) + j] += 2e-5 * (-1) ** j
+            pl.pstate[K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j] = 0.05 * (j + 1)
+    energy = []
+    for _ in range(400):
+        pl.measure(np.zeros(3))
+        energy.append(_chain_energy(pl))
+        pl.advance(0.0, 0.0, 0.0)
+        for (q, v), q_held in zip(held, q0):
+            d.qpos[q] = q_held
+            d.qvel[v] = 0.0
+    swing = max(energy) - min(energy)
+    assert swing > 1e-3  # the knock is felt
+    assert np.all(np.diff(energy) <= 1e-12 * swing)
+
+
 def _beta(ratio: float) -> float:
     return brentq(lambda b: b * math.tan(b) - ratio, 1e-9, math.pi / 2 - 1e-9)
 
@@ -103,9 +165,10 @@ def _max_error(segments: int, ctl: str, gains: str) -> float:
 @pytest.mark.parametrize("ctl,gains", [("force-integral", "rate_2khz_delay_robust"),
                                        ("adaptive", "adaptive_2khz")])
 def test_halving_the_segments_changes_the_max_force_error_little(ctl, gains):
-    """2 -> 4 segments per section (half the segment length) at the same physics step:
-    the closed-loop maximum force error changes by < 1 % (4 -> 8: see mjcf/README.md)."""
-    coarse, fine = _max_error(2, ctl, gains), _max_error(4, ctl, gains)
+    """4 -> 8 segments per section (half the segment length; 4 is rope.mass_segments) at the
+    same physics step: the closed-loop maximum force error changes by < 1 % (measured 0.005 %
+    and 0.003 %; 2 -> 4 -> 8 -> 16 in mjcf/README.md)."""
+    coarse, fine = _max_error(4, ctl, gains), _max_error(8, ctl, gains)
     assert abs(fine - coarse) < 0.01 * coarse, (coarse, fine)
 
 

@@ -90,7 +90,7 @@ PCFG_SLOTS = (
     # ---- rope mass (issue 16): each section as P_NSEG segments, P_NSEG - 1 lumped masses
     ("P_NSEG", "segments per section (1: massless sections, no nodes)"),
     ("P_RHOA", "rope mass per length [kg/m] (rope mass)"),
-    ("P_RSUB", "rope-node substeps per physics step (rope mass)"),
+    ("P_RSUB", "backward-Euler steps of the rope's nodes per physics step (rope mass)"),
     ("P_GS0", "gravity along section 0 from its fixed end [m/s^2]"),
     ("P_GS1", "... section 1"), ("P_GS2", "... section 2"),
 )
@@ -109,6 +109,15 @@ PCFG_SIZE = PCFG.size
 #: Most segments per section (rope mass), and the node slots that needs in pstate.
 MAX_SEG = 16
 NODE_SLOTS = 3 * (MAX_SEG - 1)
+#: Rows of the compiled steps' scratch (W_ROWS x 3 MAX_SEG), allocated once a physics step:
+#: 0-9 the node step's system (:func:`_nodes_step`), W_SPRING the springs' nodes (2),
+#: W_SEGT the segments' tension, rate, stiffness, stretch (4), W_ENDS / W_ENDS + 1 two sets
+#: of ends (runs at 0-5, feeds at 6-9).
+W_SPRING, W_SEGT, W_ENDS, W_ROWS = 10, 12, 16, 18
+#: ... the node step's rows: each spring's stretch e_s0, end rate q_s, stiffness k_s; the
+#: tridiagonal system (diagonal, upper, lower, right side); the nodes' speeds along the rope
+#: at the start; 1 where a spring is taut; the speeds at the end.
+R_E, R_Q, R_K, R_DIAG, R_UP, R_LO, R_RHS, R_W0, R_TAUT, R_W1 = range(10)
 #: Which end of each section is on the frame: +1 its drum end (sections 0 and 2: the
 #: anchor, the fixed pulley), -1 its harness end (section 1: the fixed pulley). A node's
 #: coordinate is its distance from that end along the straight run (an inertial coordinate).
@@ -233,29 +242,15 @@ def _spring_tension(k, stretch, rate, tau_d, slack):  # pragma: no cover - compi
 
 
 @numba.njit(cache=True)
-def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pragma: no cover
-    """Writes every rope segment's tension [N], elastic rate [N/s], stiffness [N/m] and
-    stretch [m] into segt, segr, segk, sege (3 n each, n = P_NSEG segments per section,
-    segment j of section i at i n + j, from the drum to the harness; n = 1 without rope mass:
-    a segment is a section) (mjcf/README.md, "Sectioned rope", "Rope mass").
-
-    A segment's path is its straight part (between the nodes, the section's ends) plus 1/n of
-    the section's wrapped share; its unstretched length is L_i / n, and the segment at a
-    pulley less the rope the pulley has passed on at its drum end, plus what it passed in at
-    its harness end (r theta + slip), times 1 + eps_p with permanent elongation. Stretch
-    e = path - unstretched; tension (EA_i / l) e (+ damping), never pushing while slack.
-    Massless frictionless pulleys (no pulley inertia): the two segments on either side of a
-    pulley carry one tension, their series stiffness times their summed stretch (n = 1: one
-    tension along the whole rope, EA / sum(L_i) times the summed stretch).
-    """
+def _segment_geometry(pcfg, pstate, spans, feeds, vnode, segr, segk, sege):  # pragma: no cover
+    """Writes every rope segment's stretch [m], stretch rate [m/s] and stiffness [N/m] into
+    sege, segr, segk (3 n each, the order of :func:`_segments`); the nodes' speeds count
+    times ``vnode`` (0: the rate the ends and the pulleys' feeds give alone)."""
     n = int(pcfg[P_NSEG])
     sm = feeds[0]
     sf = feeds[1]
     vm = feeds[2]
     vf = feeds[3]
-    slack = pcfg[P_SLACK] != 0.0
-    # Rope damping b_l as a material property: b_i / k_i = b_l / k_l in every segment.
-    tau_d = damped * pcfg[P_BL] / pcfg[P_KL]
     for i in range(3):
         if pcfg[P_FIBRE] != 0.0:
             ea = pcfg[P_FA] + pcfg[P_FB] * pstate[S_TMEAN + i]
@@ -293,17 +288,40 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
                 va = 0.0 if sig > 0.0 else spanv
             else:
                 pa = pstate[base + j - 1]
-                va = pstate[base + NODE_SLOTS + j - 1]
+                va = vnode * pstate[base + NODE_SLOTS + j - 1]
             if j == n - 1:
                 pb = span if sig > 0.0 else 0.0
                 vb = spanv if sig > 0.0 else 0.0
             else:
                 pb = pstate[base + j]
-                vb = pstate[base + NODE_SLOTS + j]
+                vb = vnode * pstate[base + NODE_SLOTS + j]
             sege[s] = sig * (pb - pa) + arc - lc
             segr[s] = sig * (vb - va) - lcd  # stretch rate, for now
             ll = lc if pcfg[P_LENDEP] != 0.0 else lref
             segk[s] = ea / ll
+
+
+@numba.njit(cache=True)
+def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pragma: no cover
+    """Writes every rope segment's tension [N], elastic rate [N/s], stiffness [N/m] and
+    stretch [m] into segt, segr, segk, sege (3 n each, n = P_NSEG segments per section,
+    segment j of section i at i n + j, from the drum to the harness; n = 1 without rope mass:
+    a segment is a section) (mjcf/README.md, "Sectioned rope", "Rope mass").
+
+    A segment's path is its straight part (between the nodes, the section's ends) plus 1/n of
+    the section's wrapped share; its unstretched length is L_i / n, and the segment at a
+    pulley less the rope the pulley has passed on at its drum end, plus what it passed in at
+    its harness end (r theta + slip), times 1 + eps_p with permanent elongation. Stretch
+    e = path - unstretched; tension (EA_i / l) e (+ damping), never pushing while slack.
+    Massless frictionless pulleys (no pulley inertia): the two segments on either side of a
+    pulley carry one tension, their series stiffness times their summed stretch (n = 1: one
+    tension along the whole rope, EA / sum(L_i) times the summed stretch).
+    """
+    n = int(pcfg[P_NSEG])
+    slack = pcfg[P_SLACK] != 0.0
+    # Rope damping b_l as a material property: b_i / k_i = b_l / k_l in every segment.
+    tau_d = damped * pcfg[P_BL] / pcfg[P_KL]
+    _segment_geometry(pcfg, pstate, spans, feeds, 1.0, segr, segk, sege)
     m = 3 * n
     if pcfg[P_PULLEYS] == 0.0 and n == 1:
         comp = 0.0
@@ -352,13 +370,23 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
 def _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, segt, segr,
                   segk, sege):  # pragma: no cover
     """Writes every segment's tension, elastic rate, stiffness and stretch (:func:`_segments`)
-    at the current state. With rope mass the ends move at their rates over the step the
-    nodes were last advanced by (S_ENDV), the rates the nodes' own motion came from: MuJoCo's
-    ``ten_velocity`` does not see the kinematic torso, and the period's z_p'(t) is not the
-    rate of its path within the period (z0 -> z1 linearly), a mismatch that a segment's
-    damping, n times stiffer than its section's, would multiply by n."""
+    at the current state (:func:`_segments_now`)."""
     spans = np.empty(6)
     feeds = np.empty(4)
+    _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, spans, feeds,
+                  segt, segr, segk, sege)
+
+
+@numba.njit(cache=True)
+def _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, spans, feeds,
+                  segt, segr, segk, sege):  # pragma: no cover
+    """Writes every segment's tension, elastic rate, stiffness and stretch (:func:`_segments`)
+    at the current state, and the ends it took into spans (6) and feeds (4). With rope mass
+    the ends move at their rates over the step the nodes were last advanced by (S_ENDV), the
+    rates the nodes' own motion came from: MuJoCo's ``ten_velocity`` does not see the
+    kinematic torso, and the period's z_p'(t) is not the rate of its path within the period
+    (z0 -> z1 linearly), a mismatch that a segment's damping, n times stiffer than its
+    section's, would multiply by n."""
     _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
     if pcfg[P_NSEG] > 1.0:
         for i in range(3):
@@ -398,24 +426,44 @@ def capstan_slip(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pra
     over both pulleys (they share section 1). The slip is added to pstate S_SLIP (material
     moved from a to b [m]).
     """
-    m = 3 * int(pcfg[P_NSEG])
-    n = m // 3
-    segt = np.empty(m)
-    segr = np.empty(m)
-    segk = np.empty(m)
-    sege = np.empty(m)
+    _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
+             np.empty((W_ROWS, 3 * MAX_SEG)))
+
+
+@numba.njit(cache=True)
+def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
+    """:func:`capstan_slip` in the scratch ``work`` (:data:`W_ROWS` x 3 MAX_SEG)."""
+    n = int(pcfg[P_NSEG])
+    segt = work[W_SEGT]
+    segr = work[W_SEGT + 1]
+    segk = work[W_SEGT + 2]
+    sege = work[W_SEGT + 3]
+    spans = work[W_ENDS, :6]
+    feeds = work[W_ENDS, 6:10]
+    slack = pcfg[P_SLACK] != 0.0
     for _sweep in range(4):
         moved = False
+        fresh = False
         for j in range(2):
             lim = pcfg[P_CAPM + j]
             if lim <= 0.0:
                 continue
-            _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 0.0, segt,
-                          segr, segk, sege)
+            # With rope mass the two pulleys' segments are apart (section 1 has n >= 2
+            # segments): a slip at one leaves the other's tensions as they were.
             a = j * n + n - 1
             b = a + 1
-            ta = segt[a]
-            tb = segt[b]
+            if n == 1:
+                _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 0.0,
+                              segt, segr, segk, sege)
+                ta = segt[a]
+                tb = segt[b]
+            else:
+                if not fresh:  # the stretches alone: the elastic tensions of a and b
+                    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
+                    _segment_geometry(pcfg, pstate, spans, feeds, 0.0, segr, segk, sege)
+                    fresh = True
+                ta, _ = _spring_tension(segk[a], sege[a], 0.0, 0.0, slack)
+                tb, _ = _spring_tension(segk[b], sege[b], 0.0, 0.0, slack)
             ka = segk[a]
             kb = segk[b]
             d = 0.0
@@ -504,51 +552,207 @@ def _store_rates(pstate, spans, feeds):  # pragma: no cover
 
 
 @numba.njit(cache=True)
+def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cover
+    """Advances every rope node by one backward-Euler step of hr [s] with the ends and the
+    pulleys' feeds at their end-of-step positions and rates in spans, feeds (:func:`_ends`).
+
+    Along the rope (w = +-x', drum to harness) a segment s between points A and B carries
+    T_s = k_s (e_s + tau_d e_s'); at the step's end e_s = e_s0 + hr (w_B - w_A), with e_s0
+    its stretch with the ends there and the nodes where they start, and e_s' = w_B - w_A +
+    q_s (q_s: what the ends and the feeds give), so T_s = k_s (e_s0 + tau_d q_s) +
+    c_s (w_B - w_A), c_s = k_s (hr + tau_d), and node p of mass m_p
+    obeys m_p (w_p - w_p0) = hr (T_right - T_left + m_p g_p): one tridiagonal system along
+    the whole rope (the segments beside a massless pulley are one spring; with turning
+    pulleys the sections' chains are apart), solved by the Thomas algorithm. A slack rope's
+    segments carry nothing while e <= 0 or T < 0 at the step's end: the set of taut segments
+    is taken from the step's start and the step solved again while it changes (at most 4
+    times). Linearised with the stiffness of the step's start (fibre law, length-dependent
+    stiffness). ``work``: the scratch (its rows 0-9); pa, pb: each spring's nodes
+    (:func:`_spring_nodes`)."""
+    n = int(pcfg[P_NSEG])
+    m = 3 * n
+    nn = 3 * (n - 1)
+    tau_d = pcfg[P_BL] / pcfg[P_KL]
+    slack = pcfg[P_SLACK] != 0.0
+    joined = pcfg[P_PULLEYS] == 0.0
+    _segment_geometry(pcfg, pstate, spans, feeds, 0.0, work[R_Q], work[R_K], work[R_E])
+    if joined:  # a massless pulley: the segments beside it are one spring
+        for jn in range(2):
+            a = jn * n + n - 1
+            work[R_K, a] = 1.0 / (1.0 / work[R_K, a] + 1.0 / work[R_K, a + 1])
+            work[R_E, a] += work[R_E, a + 1]
+            work[R_Q, a] += work[R_Q, a + 1]
+            work[R_K, a + 1] = 0.0
+    # The nodes' speeds along the rope at the step's start, and the taut set there.
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            work[R_W0, i * (n - 1) + j - 1] = sig * pstate[base + NODE_SLOTS + j - 1]
+    for s in range(m):
+        if work[R_K, s] == 0.0:
+            work[R_TAUT, s] = 0.0
+            continue
+        rate = work[R_Q, s]
+        if int(pb[s]) >= 0:
+            rate += work[R_W0, int(pb[s])]
+        if int(pa[s]) >= 0:
+            rate -= work[R_W0, int(pa[s])]
+        taut = work[R_E, s] > 0.0 and work[R_E, s] + tau_d * rate > 0.0
+        work[R_TAUT, s] = 1.0 if not slack or taut else 0.0
+    for _it in range(5):
+        for i in range(3):
+            mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
+            gs = hr * (1.0 if i != 1 else -1.0) * pcfg[P_GS0 + i]
+            for j in range(1, n):
+                p = i * (n - 1) + j - 1
+                work[R_DIAG, p] = mass
+                work[R_UP, p] = 0.0
+                work[R_LO, p] = 0.0
+                work[R_RHS, p] = mass * (work[R_W0, p] + gs)
+        for s in range(m):
+            if work[R_TAUT, s] == 0.0:
+                continue
+            hc = hr * work[R_K, s] * (hr + tau_d)
+            ht0 = hr * work[R_K, s] * (work[R_E, s] + tau_d * work[R_Q, s])
+            ia = int(pa[s])
+            ib = int(pb[s])
+            if ia >= 0:
+                work[R_DIAG, ia] += hc
+                work[R_RHS, ia] += ht0
+                if ib >= 0:
+                    work[R_UP, ia] -= hc
+            if ib >= 0:
+                work[R_DIAG, ib] += hc
+                work[R_RHS, ib] -= ht0
+                if ia >= 0:
+                    work[R_LO, ib] -= hc
+        # Thomas algorithm (diagonally dominant: the masses are on the diagonal).
+        for p in range(1, nn):
+            f = work[R_LO, p] / work[R_DIAG, p - 1]
+            work[R_DIAG, p] -= f * work[R_UP, p - 1]
+            work[R_RHS, p] -= f * work[R_RHS, p - 1]
+        work[R_W1, nn - 1] = work[R_RHS, nn - 1] / work[R_DIAG, nn - 1]
+        for p in range(nn - 2, -1, -1):
+            work[R_W1, p] = (work[R_RHS, p] - work[R_UP, p] * work[R_W1, p + 1]) / work[R_DIAG, p]
+        if not slack:
+            break
+        same = True
+        for s in range(m):
+            if work[R_K, s] == 0.0:
+                continue
+            dw = 0.0
+            if int(pb[s]) >= 0:
+                dw += work[R_W1, int(pb[s])]
+            if int(pa[s]) >= 0:
+                dw -= work[R_W1, int(pa[s])]
+            e1 = work[R_E, s] + hr * dw
+            taut = 1.0 if e1 > 0.0 and e1 + tau_d * (work[R_Q, s] + dw) > 0.0 else 0.0
+            if taut != work[R_TAUT, s]:
+                work[R_TAUT, s] = taut
+                same = False
+        if same:
+            break
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            v = sig * work[R_W1, i * (n - 1) + j - 1]
+            pstate[base + NODE_SLOTS + j - 1] = v
+            pstate[base + j - 1] += hr * v
+
+
+@numba.njit(cache=True)
+def _nodes_step_explicit(pcfg, pstate, spans, feeds, hr, work):  # pragma: no cover
+    """Advances every rope node by one semi-implicit Euler step of hr [s] (as MuJoCo's:
+    v += hr f / m, then x += hr v) with the segments' tensions at the step's start, the ends
+    and feeds there (spans, feeds): symplectic, an undamped chain's energy oscillates without
+    drift; stable for w hr < 2, w = 2 n c / L_i the chain's highest mode."""
+    n = int(pcfg[P_NSEG])
+    st = work[W_SEGT]
+    _segments(pcfg, pstate, spans, feeds, 1.0, st, work[W_SEGT + 1], work[W_SEGT + 2],
+              work[W_SEGT + 3])
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
+        g = pcfg[P_GS0 + i]
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            # Node j between segment j - 1 (drum side) and j (harness side).
+            f = sig * (st[i * n + j] - st[i * n + j - 1]) + mass * g
+            v = pstate[base + NODE_SLOTS + j - 1] + hr * f / mass
+            pstate[base + NODE_SLOTS + j - 1] = v
+            pstate[base + j - 1] += hr * v
+
+
+@numba.njit(cache=True)
+def _spring_nodes(pcfg, pa, pb):  # pragma: no cover - compiled
+    """Writes the nodes (their index along the rope) at each segment's drum end into pa and
+    at its harness end into pb (3 n each; -1: a section's end, a body or the frame); with
+    massless pulleys the segment before a pulley is the spring across it."""
+    n = int(pcfg[P_NSEG])
+    for i in range(3):
+        for j in range(n):
+            s = i * n + j
+            pa[s] = i * (n - 1) + j - 1 if j > 0 else -1
+            pb[s] = i * (n - 1) + j if j < n - 1 else -1
+    if pcfg[P_PULLEYS] == 0.0:
+        for jn in range(2):
+            pb[jn * n + n - 1] = (jn + 1) * (n - 1)  # the first node of the next section
+            pa[jn * n + n] = -1
+            pb[jn * n + n] = -1
+
+
+@numba.njit(cache=True)
 def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
     """Advances the rope's nodes (rope mass) over the physics step the bodies have just made,
-    if they have (S_NDUE), in P_RSUB substeps of semi-implicit Euler (as MuJoCo's): the
-    sections' moving ends and the pulleys' feeds go linearly from where the nodes last saw
-    them to where they are now, which is the path MuJoCo's step gave them (x_j = x_{j-1} +
-    h v_j). The bodies then get the tensions at the new state, as explicit forces, for the
-    next step (mjcf/README.md, "Rope mass")."""
-    n = int(pcfg[P_NSEG])
-    if n < 2 or pstate[S_NDUE] == 0.0:
+    if they have (S_NDUE), in P_RSUB steps: backward Euler (:func:`_nodes_step`) with rope
+    damping, whose stiff decay (rate tau_d w^2) an explicit step would have to resolve,
+    semi-implicit Euler (:func:`_nodes_step_explicit`) without it, which keeps an undamped
+    rope's ringing (backward Euler would damp it by ~w h_r / 2 and could turn a growing
+    closed loop stable). The sections' moving ends and the pulleys' feeds go linearly from
+    where the nodes last saw them to where they are now, which is the path MuJoCo's step gave
+    them (x_j = x_{j-1} + h v_j). The bodies then get the tensions at the new state, as
+    explicit forces, for the next step (mjcf/README.md, "Rope mass")."""
+    if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
         return
-    m = 3 * n
+    _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
+              np.empty((W_ROWS, 3 * MAX_SEG)))
+
+
+@numba.njit(cache=True)
+def _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
+    """:func:`rope_nodes_catch_up` in the scratch ``work`` (:data:`W_ROWS` x 3 MAX_SEG)."""
+    if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
+        return
     nsub = int(pcfg[P_RSUB])
     hr = pcfg[P_H] / nsub
-    spans1 = np.empty(6)
-    feeds1 = np.empty(4)
+    spans1 = work[W_ENDS + 1, :6]
+    feeds1 = work[W_ENDS + 1, 6:10]
     _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans1, feeds1)
-    spans = np.empty(6)
-    feeds = np.empty(4)
+    spans = work[W_ENDS, :6]
+    feeds = work[W_ENDS, 6:10]
     inv_h = 1.0 / pcfg[P_H]
     for i in range(3):
         spans[3 + i] = (spans1[i] - pstate[S_ENDS + i]) * inv_h
     feeds[2] = (feeds1[0] - pstate[S_ENDS + 3]) * inv_h
     feeds[3] = (feeds1[1] - pstate[S_ENDS + 4]) * inv_h
-    st = np.empty(m)
-    sr = np.empty(m)
-    sk = np.empty(m)
-    se = np.empty(m)
+    implicit = pcfg[P_BL] > 0.0
+    pa = work[W_SPRING]
+    pb = work[W_SPRING + 1]
+    if implicit:
+        _spring_nodes(pcfg, pa, pb)
     for q in range(nsub):
-        tau = q * hr
+        # Backward Euler takes the ends at the substep's end, the explicit step at its start.
+        tau = (q + 1) * hr if implicit else q * hr
         for i in range(3):
             spans[i] = pstate[S_ENDS + i] + spans[3 + i] * tau
         feeds[0] = pstate[S_ENDS + 3] + feeds[2] * tau
         feeds[1] = pstate[S_ENDS + 4] + feeds[3] * tau
-        _segments(pcfg, pstate, spans, feeds, 1.0, st, sr, sk, se)
-        for i in range(3):
-            sig = 1.0 if i != 1 else -1.0
-            mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
-            g = pcfg[P_GS0 + i]
-            base = S_NODE + i * (MAX_SEG - 1)
-            for j in range(1, n):
-                # Node j between segment j - 1 (drum side) and j (harness side).
-                f = sig * (st[i * n + j] - st[i * n + j - 1]) + mass * g
-                v = pstate[base + NODE_SLOTS + j - 1] + hr * f / mass
-                pstate[base + NODE_SLOTS + j - 1] = v
-                pstate[base + j - 1] += hr * v
+        if implicit:
+            _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb)
+        else:
+            _nodes_step_explicit(pcfg, pstate, spans, feeds, hr, work)
     _store_ends(pstate, spans1, feeds1)
     _store_rates(pstate, spans, feeds)
     pstate[S_NDUE] = 0.0
@@ -652,21 +856,17 @@ def plant_forces(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc
     tension and highest mean tension (fibre law, permanent elongation).
     """
     if pcfg[P_SECT] != 0.0:
-        rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd)
+        work = np.empty((W_ROWS, 3 * MAX_SEG))  # one scratch for the whole step
+        _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work)
         if pcfg[P_CAPM] > 0.0 or pcfg[P_CAPF] > 0.0:
-            capstan_slip(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd)
+            _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work)
         n = int(pcfg[P_NSEG])
-        m = 3 * n
-        segt = np.empty(m)
-        segr = np.empty(m)
-        segk = np.empty(m)
-        sege = np.empty(m)
-        _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 1.0, segt,
-                      segr, segk, sege)
+        segt = work[W_SEGT]
+        spans = work[W_ENDS, :6]
+        feeds = work[W_ENDS, 6:10]
+        _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 1.0, spans, feeds,
+                      segt, work[W_SEGT + 1], work[W_SEGT + 2], work[W_SEGT + 3])
         if n > 1:  # rope mass: the nodes move on with the bodies' next step
-            spans = np.empty(6)
-            feeds = np.empty(4)
-            _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
             _store_ends(pstate, spans, feeds)  # the slip just made included
             pstate[S_NDUE] = 1.0
         # Each run's tendon motor pulls its moving end (trolley 2, the harness) with the

@@ -87,6 +87,10 @@ from bws_mj.plants.mujoco.model import (
     section_layout,
 )
 
+#: Longest backward-Euler step of the rope's nodes [s] (rope mass; a numerical choice:
+#: :meth:`MujocoPlant._rope_mass_pcfg`).
+NODE_STEP_S = 25e-6
+
 __all__ = ["EFFECTS", "MujocoPlant", "replay_pose", "scene_model", "substeps_for"]
 
 
@@ -271,11 +275,16 @@ class MujocoPlant:
 
     def _rope_mass_pcfg(self, pc: np.ndarray, d: mujoco.MjData) -> None:
         """Fills the rope mass's slots: segments per section, mass per length, gravity along
-        each section (from its fixed end), and the node substeps the step needs.
+        each section (from its fixed end), and the node steps per physics step.
 
-        A section of n segments is a chain whose highest mode is w = 2 n c / L_i
-        (c = sqrt(EA / rho A)); its nodes move in P_RSUB substeps of h / P_RSUB with
-        w h_r <= 1 and rope damping h_r tau_d w^2 <= 1 (semi-implicit Euler, explicit forces).
+        With rope damping the nodes move by backward Euler (:func:`kernels._nodes_step`),
+        stable at any step: P_RSUB steps of h / P_RSUB, at least 2 and none longer than
+        NODE_STEP_S. Against the explicit scheme resolved in time (semi-implicit Euler with
+        w h_r <= 1 and h_r tau_d w^2 <= 1, w = 2 n c / L_i the chain's highest mode: 35-137
+        substeps at h = 25 us for 4-8 segments) the closed-loop maximum force error differs
+        by 0.22 % with one step per physics step and by 0.09-0.10 % with two (h = 25 and
+        50 us; mjcf/README.md, "Rope mass"). Without rope damping they take the explicit
+        steps, w h_r <= 1 (3 at h = 25 us for 4 segments).
         """
         m, p = self.model, self.params
         rp = p.rope
@@ -283,14 +292,14 @@ class MujocoPlant:
         rho_a = rp.linear_density_kg_m()
         pc[K.P_NSEG] = float(n)
         pc[K.P_RHOA] = rho_a
-        a, b = rp.fibre_ab()
-        ea = max(pc[K.P_EA], a + b * 4.0 * p.reference.constant_force_n)
-        tau_d = pc[P_BL] / pc[P_KL]
-        need = 1.0
-        for i in range(3):
-            w = 2.0 * n * math.sqrt(ea / rho_a) / pc[K.P_LU0 + i]
-            need = max(need, w * self.timestep_s, self.timestep_s * tau_d * w * w)
-        pc[K.P_RSUB] = float(math.ceil(need * (1.0 - 1e-12)))
+        h = self.timestep_s
+        if pc[P_BL] > 0.0:
+            need = max(2.0, h / NODE_STEP_S)
+        else:
+            a, b = rp.fibre_ab()
+            ea = max(pc[K.P_EA], a + b * 4.0 * p.reference.constant_force_n)
+            need = max(2.0 * n * math.sqrt(ea / rho_a) / pc[K.P_LU0 + i] * h for i in range(3))
+        pc[K.P_RSUB] = float(max(1, math.ceil(need * (1.0 - 1e-12))))
         # Unit vectors from each section's fixed end to its moving end (reference pose).
         g = np.asarray(m.opt.gravity, float)
         ends = (("rope_anchor", "rope_moving_top"), ("rope_fixed_top", "rope_moving_bottom"),
