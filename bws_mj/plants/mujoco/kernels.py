@@ -109,7 +109,7 @@ PCFG_SIZE = PCFG.size
 #: Most segments per section (rope mass), and the node slots that needs in pstate.
 MAX_SEG = 16
 NODE_SLOTS = 3 * (MAX_SEG - 1)
-#: Rows of the compiled steps' scratch (W_ROWS x 3 MAX_SEG), allocated once a physics step:
+#: Rows of the compiled steps' scratch (:func:`_scratch`), allocated once a physics step:
 #: 0-9 the node step's system (:func:`_nodes_step`), W_SPRING the springs' nodes (2),
 #: W_SEGT the segments' tension, rate, stiffness, stretch (4), W_ENDS / W_ENDS + 1 two sets
 #: of ends (runs at 0-5, feeds at 6-9).
@@ -226,6 +226,12 @@ def _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds):
         feeds[1] = 0.0
         feeds[2] = 0.0
         feeds[3] = 0.0
+
+
+@numba.njit(cache=True)
+def _scratch(pcfg):  # pragma: no cover - compiled
+    """Returns the scratch of the compiled steps: W_ROWS rows of max(3 n, 10) (n = P_NSEG)."""
+    return np.empty((W_ROWS, max(3 * int(pcfg[P_NSEG]), 10)))
 
 
 @numba.njit(cache=True)
@@ -427,12 +433,12 @@ def capstan_slip(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pra
     moved from a to b [m]).
     """
     _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
-             np.empty((W_ROWS, 3 * MAX_SEG)))
+             _scratch(pcfg))
 
 
 @numba.njit(cache=True)
 def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
-    """:func:`capstan_slip` in the scratch ``work`` (:data:`W_ROWS` x 3 MAX_SEG)."""
+    """:func:`capstan_slip` in the scratch ``work`` (:func:`_scratch`)."""
     n = int(pcfg[P_NSEG])
     segt = work[W_SEGT]
     segr = work[W_SEGT + 1]
@@ -717,12 +723,12 @@ def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):
     if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
         return
     _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
-              np.empty((W_ROWS, 3 * MAX_SEG)))
+              _scratch(pcfg))
 
 
 @numba.njit(cache=True)
 def _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
-    """:func:`rope_nodes_catch_up` in the scratch ``work`` (:data:`W_ROWS` x 3 MAX_SEG)."""
+    """:func:`rope_nodes_catch_up` in the scratch ``work`` (:func:`_scratch`)."""
     if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
         return
     nsub = int(pcfg[P_RSUB])
@@ -856,7 +862,7 @@ def plant_forces(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc
     tension and highest mean tension (fibre law, permanent elongation).
     """
     if pcfg[P_SECT] != 0.0:
-        work = np.empty((W_ROWS, 3 * MAX_SEG))  # one scratch for the whole step
+        work = _scratch(pcfg)  # one scratch for the whole step
         _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work)
         if pcfg[P_CAPM] > 0.0 or pcfg[P_CAPF] > 0.0:
             _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work)
