@@ -728,7 +728,7 @@ class RopeParams:
         4.0, "-",
         "numerical choice: segments of each rope section with rope mass (N - 1 lumped masses "
         "between them, a whole number 2..16); halving the segments (4 -> 8) changes the "
-        "closed-loop maximum force error by < 1 % (tests/test_rope_mass.py)",
+        "closed-loop maximum force error by < 1 % (0.003-0.04 %; tests/test_rope_mass.py)",
     )
 
     def linear_density_kg_m(self) -> float:

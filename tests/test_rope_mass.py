@@ -1,7 +1,9 @@
 """Rope mass on the sectioned rope (issue 16, ``--rope-mass``) against closed forms
 (mjcf/README.md, "Rope mass"): the hanging harness section's first axial mode is the
-fixed-mass bar's, beta tan(beta) = m_rope / M, omega_1 = beta c / L, c = sqrt(EA / rho A);
-halving the segments' length changes the closed-loop force error little; with the mass off
+fixed-mass bar's, beta tan(beta) = m_rope / M, omega_1 = beta c / L, c = sqrt(EA / rho A),
+with the explicit node steps (no rope damping) and the backward-Euler ones (rope damping);
+the backward-Euler steps never gain energy; halving the segments' length changes the
+closed-loop force error little; with the mass off
 the sectioned rope is what it was; slack segments carry nothing; deterministic; bad input is
 refused naming the field."""
 

@@ -770,10 +770,12 @@ def rope_force(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragm
 
     With rope mass F is the harness segment's tension (the rope's axial modes in it) and F'
     the rate of the harness section's tension as a massless section: its stiffness times the
-    rate of its ends' stretch, what a force-rate signal whose bandwidth lies below the rope's
-    first axial mode (~2 kHz) gives. The harness segment's own rate (the last node's speed
-    in it) made every shipped 2 kHz and 5 kHz set diverge within 0.2 s (mjcf/README.md,
-    "Rope mass")."""
+    rate of its ends' stretch from the bodies' speeds and z_p'(t), what a BWS computes from
+    its encoders (k_l times a relative speed) and what the tendon and the massless sectioned
+    rope give, so that a gain set sees one kind of F' on every rope. The harness segment's
+    own rate carries the axial modes (c / 2 L = 5.6 kHz for the harness section held at both
+    ends), above the Nyquist frequency of any shipped loop, which a sampled F' would alias:
+    with it the maximum force error rises by 6-17 % (mjcf/README.md, "Rope mass")."""
     if pcfg[P_SECT] != 0.0 and pcfg[P_NSEG] > 1.0:
         n = int(pcfg[P_NSEG])
         m = 3 * n
