@@ -90,7 +90,7 @@ PCFG_SLOTS = (
     # ---- rope mass (issue 16): each section as P_NSEG segments, P_NSEG - 1 lumped masses
     ("P_NSEG", "segments per section (1: massless sections, no nodes)"),
     ("P_RHOA", "rope mass per length [kg/m] (rope mass)"),
-    ("P_RSUB", "backward-Euler steps of the rope's nodes per physics step (rope mass)"),
+    ("P_RSUB", "node steps per physics step (rope mass; backward Euler with rope damping)"),
     ("P_GS0", "gravity along section 0 from its fixed end [m/s^2]"),
     ("P_GS1", "... section 1"), ("P_GS2", "... section 2"),
 )
