@@ -192,11 +192,13 @@ def test_mass_off_is_the_sectioned_rope_and_the_mass_is_deterministic():
     assert 0.0 < float(np.abs(f[2] - f[4]).max()) < 0.01 * ref
 
 
-def test_slack_segments_carry_nothing_and_no_warnings(capfd):
+@pytest.mark.parametrize("damping", [False, True])
+def test_slack_segments_carry_nothing_and_no_warnings(capfd, damping):
     """Rope loaded, then unloaded (drive pulled back 2.2 mm): a segment whose stretch is <= 0
     reads 0 N, no segment ever pushes, and the unloaded harness reads 0 N most of the time
-    (the free nodes of a slack chain knock its segments taut now and then: there is no sag)."""
-    pl = MujocoPlant(P, 5e-5, **MASS, pulley_inertia=True)
+    (the free nodes of a slack chain knock its segments taut now and then: there is no sag);
+    with the explicit node steps and with the backward-Euler ones (rope damping)."""
+    pl = MujocoPlant(P, 5e-5, **MASS, pulley_inertia=True, rope_damping=damping)
     m, d = pl.model, pl.data
     pl.reset(np.zeros(3))
     qx = m.jnt_qposadr[m.joint("xw").id]
