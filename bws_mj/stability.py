@@ -498,7 +498,9 @@ def sampled_map_mujoco(
             for j in range(nseg - 1):
                 pslots += [K.S_NODE + i * (K.MAX_SEG - 1) + j,
                            K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j]
-        pslots += list(range(K.S_ENDS, K.S_ENDS + 5))
+        # the ends where the nodes last saw them and their rates over that step (S_ENDV):
+        # the segments beside the nodes read both, so both are state
+        pslots += list(range(K.S_ENDS, K.S_ENDS + 5)) + list(range(K.S_ENDV, K.S_ENDV + 5))
         base_p[K.S_NDUE] = 1.0
     nq, nv = m.nq, m.nv
     labels = ([f"qpos{i}" for i in range(nq)] + [f"qvel{i}" for i in range(nv)]
