@@ -51,7 +51,7 @@ def test_map_has_the_pulleys_and_the_rope_nodes():
     j2, lab2 = st.sampled_map_mujoco(gs.params, gs.controller_spec(), 2000.0, ROPE)
     assert len(lab1) == len(lab0) + 4  # two hinges: angle and speed each
     n = int(gs.params.rope.mass_segments)
-    assert len(lab2) == len(lab1) + 3 * (n - 1) * 2 + 5  # nodes, speeds, the ends seen
+    assert len(lab2) == len(lab1) + 3 * (n - 1) * 2 + 10  # nodes, speeds, the ends seen, their rates
 
 
 def test_radius_predicts_the_run_on_turning_pulleys():

@@ -91,12 +91,8 @@ def _radius(params: ParamSet, spec: st.ControllerSpec, rate: float, opts: dict[s
             controller_params: ParamSet | None = None) -> tuple[float, float]:
     """Returns (radius, |radius at CHECK_PERTURBATION - radius|) of the MuJoCo sampled map."""
     r = st.spectral_radius_mujoco(params, spec, rate, opts, controller_params=controller_params)
-    old = st.MUJOCO_PERTURBATION
-    st.MUJOCO_PERTURBATION = CHECK_PERTURBATION
-    try:
-        r2 = st.spectral_radius_mujoco(params, spec, rate, opts, controller_params=controller_params)
-    finally:
-        st.MUJOCO_PERTURBATION = old
+    r2 = st.spectral_radius_mujoco(params, spec, rate, opts, controller_params=controller_params,
+                                   perturbation=CHECK_PERTURBATION)
     return r, abs(r2 - r)
 
 
