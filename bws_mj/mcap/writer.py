@@ -145,8 +145,11 @@ class RunLogger:
         if not (isinstance(viz_rate_hz, (int, float)) and math.isfinite(viz_rate_hz)
                 and viz_rate_hz > 0):
             raise McapError(f"the viz rate must be a number of Hz > 0, got {viz_rate_hz!r}")
-        #: The 3D scene (a bws_mj.mcap.scene3d.DeviceScene), built at open() for True; or None.
-        self.scene: Any = scene if scene not in (False, None) else None
+        # The 3D scene (a bws_mj.mcap.scene3d.DeviceScene; True: built from open() on, in a
+        # thread of its own; see the property scene), or None.
+        self._scene: Any = scene if scene not in (False, None) else None
+        self._scene_build: Any = None  # the thread building it (scene=True), until joined
+        self._scene_made: list[Any] = []  # what that thread made: (scene, MJCF), or an error
         self.viz_rate_hz = float(viz_rate_hz)
         self.hold_rows = bool(hold_rows)
         from bws_mj.plants import plant_log_signals
@@ -180,7 +183,15 @@ class RunLogger:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
+        scene_error = None
         try:
+            if self._writer is not None and self._scene_build is not None:
+                try:
+                    self._open_rest()
+                except McapError as err:  # the file records it as the run's end, then it raises
+                    scene_error = err
+                    if exc_type is None:
+                        exc_type, exc = McapError, err
             if self._writer is not None and self.ended is None:
                 self._release(None)
                 if exc_type is None:
@@ -192,6 +203,8 @@ class RunLogger:
                 self._write_end({"ended": how, "message": msg, "simulated_s": self._last_t_s()})
         finally:
             self.close()
+        if scene_error is not None and exc is scene_error:
+            raise scene_error
         return False
 
     def open(self) -> None:
@@ -202,10 +215,6 @@ class RunLogger:
             self._fh = open(self.path, "wb")  # noqa: SIM115 - open until close()
         except OSError as exc:
             raise McapError(f"cannot write MCAP file {str(self.path)!r}: {exc.strerror}") from None
-        if self.scene is True:
-            from bws_mj.mcap.scene3d import DeviceScene
-
-            self.scene = DeviceScene(self.params, effects=self.plant_options)
         # What mcap.Writer writes with chunk_size, ZSTD, IndexType.ALL, chunking, statistics,
         # summary offsets, repeated channels and schemas, chunk and data CRCs; but a batch
         # of rows' messages in one call (bws_mj.mcap.chunks).
@@ -239,44 +248,114 @@ class RunLogger:
         )
         for name, record in records:
             self._writer.add_metadata(name, record)
+        if self._scene is True:  # built meanwhile: _open_rest writes its part when it is needed
+            self._start_scene()
+            self._attach(with_scene=False)
+            # No message is pending: this only hands the bytes so far to the OS (the file
+            # is the same as one flushed after the scene's part).
+            self._flush()
+            return
         self._attach()
-        if self.scene is not None:
+        if self._scene is not None:
             self._open_scene()
         self._flush()
 
-    def _attach(self) -> None:
-        """Attaches the Foxglove layout, the parameters (TOML) and, with a scene, the MJCF."""
+    @property
+    def scene(self) -> Any:
+        """The 3D scene (a :class:`bws_mj.mcap.scene3d.DeviceScene`), or None without one.
+
+        With ``scene=True`` it is built from :meth:`open` on in a thread of its own (two
+        MuJoCo compiles and the MJCF, about 0.1 s, that release the GIL), while the caller
+        goes on to make the plant and run; the file's scene part (the MJCF attachment,
+        the 3D channels, the geometry) is written, in the order a logger that built it
+        first would write it, by the first call that writes anything after open().
+        """
+        if self._scene_build is not None:
+            self._open_rest()
+        return self._scene
+
+    def _start_scene(self) -> None:
+        """Starts the thread that builds the DeviceScene and its MJCF (scene=True)."""
+        import threading
+
+        from bws_mj.mcap.scene3d import DeviceScene
+
+        params, effects, made = self.params, self.plant_options, self._scene_made
+
+        def build() -> None:
+            try:
+                sc = DeviceScene(params, effects=effects)
+                made.append((sc, sc.mjcf_xml(), dumps(sc.geometry(stamp(0)))))
+            except BaseException as exc:  # noqa: BLE001 - handed to the thread that joins
+                made.append(exc)
+
+        self._scene_build = threading.Thread(target=build, name="bws-scene", daemon=True)
+        self._scene_build.start()
+
+    def _open_rest(self) -> None:
+        """Waits for the scene built since open() and writes its part of the file: the MJCF
+        attachment, the 3D channels and the geometry, then flushes; raises McapError (once;
+        the logger then goes on without a scene) where it could not be built."""
+        build, self._scene_build = self._scene_build, None
+        if build is None:
+            return
+        build.join()
+        made = self._scene_made.pop()
+        if isinstance(made, BaseException):
+            self._scene = None
+            raise McapError(f"the 3D scene of {str(self.path)!r} could not be built: "
+                            f"{type(made).__name__}: {made}") from made
+        self._scene, xml, geometry = made
+        with signals_held():
+            self._writer.add_attachment(create_time=0, log_time=0, name="scene.xml",
+                                        media_type="application/xml", data=xml.encode())
+            self._open_scene(geometry)
+            # Not _flush: FLUSH_INTERVAL_S counts from open(), as where the scene came first.
+            self._writer.flush()
+
+    def _attach(self, *, with_scene: bool = True) -> None:
+        """Attaches the Foxglove layout, the parameters (TOML) and, with a scene, the MJCF
+        (with_scene=False: not yet, :meth:`_open_rest` attaches it next)."""
         files = [(LAYOUT_NAME, "application/json", layout_text())]
         if hasattr(self.params, "to_toml"):
             files.append(("parameters.toml", "application/toml", self.params.to_toml()))
-        if self.scene is not None:
-            files.append(("scene.xml", "application/xml", self.scene.mjcf_xml()))
+        if with_scene and self._scene is not None:
+            files.append(("scene.xml", "application/xml", self._scene.mjcf_xml()))
         for name, media, text in files:
             self._writer.add_attachment(
                 create_time=0, log_time=0, name=name, media_type=media, data=text.encode()
             )
 
-    def _open_scene(self) -> None:
-        """Registers the 3D channels and writes the geometry (log time 0)."""
+    def _open_scene(self, geometry: bytes | None = None) -> None:
+        """Registers the 3D channels and writes the geometry (log time 0; its JSON, where
+        the scene's thread made it already)."""
         self._tf_cid = self._register(TOPIC_TRANSFORMS, FRAME_TRANSFORMS_SCHEMA)
         self._scene_cid = self._register(TOPIC_SCENE, SCENE_UPDATE_SCHEMA)
         cols = self.row_columns
         self._pose_idx = [cols.index(c) for c in _POSE_COLUMNS]
         self._rope_idx = [cols.index(c) for c in _ROPE_COLUMNS]
-        data = dumps(self.scene.geometry(stamp(0)))
+        data = dumps(self._scene.geometry(stamp(0))) if geometry is None else geometry
         self._add(self._scene_cid, 0, data)
 
     def close(self) -> None:
         """Writes the summary and index and closes the file (idempotent)."""
         if self._writer is None:
             return
+        scene_error = None
         with signals_held():
             try:
+                if self._scene_build is not None:  # the file has the scene's part, as always
+                    try:
+                        self._open_rest()
+                    except McapError as err:  # the file is still closed readably first
+                        scene_error = err
                 self._writer.finish()
             finally:
                 self._writer = None
                 self._fh.close()
                 self._fh = None
+        if scene_error is not None:
+            raise scene_error
 
     # -- time series --------------------------------------------------------------------
     def on_rows(self, rows: np.ndarray) -> None:
@@ -533,6 +612,8 @@ class RunLogger:
             raise McapError(
                 f"MCAP file {str(self.path)!r} is not open (use RunLogger as a context manager)"
             )
+        if self._scene_build is not None:  # the first write after open(): the scene's part
+            self._open_rest()
 
     def _last_t_s(self) -> float:
         return 0.0 if self.last_t_s is None else float(self.last_t_s)
