@@ -101,3 +101,30 @@ def test_a_scene_error_is_raised_when_nothing_was_written_after_open(tmp_path, m
         pass
     info = M.read_info(path)
     assert info.complete and info.ended == "error"
+
+
+@pytest.mark.parametrize("effects", [{}, {"rope": "sectioned", "rope_mass": True,
+                                          "compliant": True}], ids=["tendon", "sectioned"])
+def test_geometry_model_is_the_scene_model_but_for_texture_pixels(effects):
+    import mujoco
+
+    from bws_mj.plants.mujoco import plant
+    from bws_mj.plants.mujoco.model import GEOMETRY_TEXTURE_PX, geometry_model
+
+    spec = plant.scene_spec(PARAMS, **effects)
+    full, geo = spec.compile(), geometry_model(spec)
+    assert full.ntex == geo.ntex > 0 and set(geo.tex_width) == {GEOMETRY_TEXTURE_PX}
+    for name in ("body_pos", "body_quat", "body_mass", "body_inertia", "geom_type", "geom_size",
+                 "geom_pos", "geom_quat", "geom_rgba", "geom_matid", "geom_group", "mat_rgba",
+                 "site_pos", "cam_pos", "cam_quat", "cam_fovy", "tendon_lengthspring",
+                 "tendon_width", "tendon_rgba", "wrap_type", "wrap_objid", "qpos0",
+                 "jnt_qposadr"):
+        np.testing.assert_array_equal(getattr(geo, name), getattr(full, name), err_msg=name)
+    assert geo.stat.extent == full.stat.extent
+    np.testing.assert_array_equal(geo.stat.center, full.stat.center)
+    dg, df = mujoco.MjData(geo), mujoco.MjData(full)
+    for d, m in ((dg, geo), (df, full)):
+        plant.replay_pose(d, 1.3, 0.02, -0.03, 0.01, kinematics_only=True)
+    for name in ("xpos", "xquat", "wrap_xpos", "ten_length", "cam_xpos", "cam_xmat"):
+        np.testing.assert_array_equal(getattr(dg, name), getattr(df, name), err_msg=name)
+    assert spec.to_xml() == plant.scene_xml(PARAMS, **effects)  # the spec keeps its textures

@@ -1,7 +1,8 @@
 """Returns the device in 3D as Foxglove messages, built from the compiled MuJoCo scene model.
 
 :class:`DeviceScene` turns ``mjcf/scene.xml`` patched from the run's parameters (the very
-model a MuJoCo run steps; the same one gives a lumped run its picture) into:
+model a MuJoCo run steps; the same one gives a lumped run its picture; compiled with its
+textures a few pixels a side, :func:`bws_mj.plants.mujoco.model.geometry_model`) into:
 
 - one ``foxglove.SceneUpdate`` of the geometry (:meth:`DeviceScene.geometry`): every
   visual geom (groups 0-2, alpha > 0) as its primitive, with its material's or its own
@@ -119,14 +120,17 @@ class DeviceScene:
         import mujoco
 
         from bws_mj.plants.mujoco import plant as mujoco_plant
+        from bws_mj.plants.mujoco.model import geometry_model
 
         self._mujoco = mujoco
         self._plant = mujoco_plant
         self.params = params
         self.effects = {k: v for k, v in (effects or {}).items() if k in mujoco_plant.EFFECTS}
-        # One spec gives the model and the MJCF attached (one compile less than two calls).
+        # One spec gives the model and the MJCF attached (one compile less than two calls);
+        # the model without its textures' pixels (Foxglove gets no textures; they are 90 %
+        # of a compile of the scene): bws_mj.plants.mujoco.model.geometry_model.
         spec = mujoco_plant.scene_spec(params, **self.effects)
-        self.model = spec.compile()
+        self.model = geometry_model(spec)
         self._xml: str | None = None
         self._spec: Any = spec
         self.data = mujoco.MjData(self.model)

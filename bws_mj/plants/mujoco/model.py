@@ -381,6 +381,24 @@ def rope_rest_length_m(model: mujoco.MjModel) -> float:
     return float(data.ten_length[model.tendon("rope").id])
 
 
+#: Side [px] of each texture in :func:`geometry_model`: the scene's builtin textures
+#: (a 512 px skybox of 6 faces, a 512 px checker) are 90 % of its compile time.
+GEOMETRY_TEXTURE_PX = 8
+
+
+def geometry_model(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Returns ``spec`` compiled with every texture GEOMETRY_TEXTURE_PX px a side (spec
+    itself unchanged): the same bodies, geoms, sites, tendons, cameras, materials' colours
+    and masses, only the textures' pixels fewer; for what needs only the geometry (the rope
+    length L0, the MCAP's 3D scene). Without textures (bws.xml) it is ``spec.compile()``."""
+    if not len(spec.textures):
+        return spec.compile()
+    small = spec.copy()
+    for tex in small.textures:
+        tex.width = tex.height = GEOMETRY_TEXTURE_PX
+    return small.compile()
+
+
 def build_spec(
     params: ParamSet, *, scene: bool = False, options: ModelOptions | None = None
 ) -> mujoco.MjSpec:
@@ -389,7 +407,7 @@ def build_spec(
     spec = mujoco.MjSpec.from_file(asset_path("scene.xml" if scene else "bws.xml"))
     _patch(spec, params, options)
     # L0 from the compiled geometry, then the tension-only deadband [0, L0].
-    model = spec.compile()
+    model = geometry_model(spec)
     l0 = rope_rest_length_m(model)
     rope = spec.tendon("rope")
     rope.springlength = np.array([0.0, l0]) if options.rope_slack else np.array([l0, l0])
@@ -482,6 +500,7 @@ __all__ = [
     "asset_path",
     "build_model",
     "build_spec",
+    "geometry_model",
     "model_xml",
     "rope_rest_length_m",
     "rotor_inertia_split",
