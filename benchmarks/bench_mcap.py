@@ -44,6 +44,41 @@ def _timed(fn) -> tuple[float, float]:
     return time.perf_counter() - w0, time.process_time() - c0
 
 
+class _SimThread:
+    """Times what the simulation's (the calling) thread spends of a run: its CPU time and
+    the wall time it waits on simulate's writer thread (``_RowWriter._wait``: the previous
+    batch not yet written). On a machine with a core free for the writer, the wall time
+    logging adds is about the added CPU time of this thread plus its waits."""
+
+    def __init__(self) -> None:
+        self.blocked_s = 0.0
+        try:
+            from bws_mj.loop import simulate as sim_mod
+
+            self._cls = sim_mod._RowWriter
+        except (ImportError, AttributeError):  # an older tree without the writer thread
+            self._cls = None
+        if self._cls is not None:
+            orig = self._cls._wait
+
+            def wait(writer, _orig=orig, _self=self):
+                w0 = time.perf_counter()
+                try:
+                    return _orig(writer)
+                finally:
+                    _self.blocked_s += time.perf_counter() - w0
+
+            self._cls._wait = wait
+
+    def timed(self, fn) -> tuple[float, float, float, float]:
+        """Returns (wall, process CPU, this thread's CPU, its wait on the writer) [s] of fn()."""
+        b0 = self.blocked_s
+        w0, c0, t0 = time.perf_counter(), time.process_time(), time.thread_time()
+        fn()
+        return (time.perf_counter() - w0, time.process_time() - c0, time.thread_time() - t0,
+                self.blocked_s - b0)
+
+
 def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, out: Path) -> dict:
     """Returns medians of plain and logged run times [s], overhead [%] and file size."""
     params = ParamSet()
@@ -170,20 +205,26 @@ def bench_mujoco(*, runs: int, duration_s: float, viz_rate_hz: float, out: Path)
     modes = ["plain", "logged"] + (["logged+scene"] if has_scene else [])
     wall: dict[str, list[float]] = {m: [] for m in modes}
     cpu: dict[str, list[float]] = {m: [] for m in modes}
+    main_cpu: dict[str, list[float]] = {m: [] for m in modes}
+    blocked: dict[str, list[float]] = {m: [] for m in modes}
+    sim_thread = _SimThread()
     only: dict[str, list[float]] = {m: [] for m in modes[1:]}
     only_cpu: dict[str, list[float]] = {m: [] for m in modes[1:]}
     size: dict[str, int] = {}
     for _ in range(runs):  # interleaved, so that load on a shared machine hits all alike
         for m in modes:
             if m == "plain":
-                w, c = _timed(plain)
+                w, c, tc, tb = sim_thread.timed(plain)
             else:
-                w, c = _timed(lambda m=m: size.__setitem__(m, logged(m == "logged+scene")))
+                w, c, tc, tb = sim_thread.timed(
+                    lambda m=m: size.__setitem__(m, logged(m == "logged+scene")))
                 ow, oc = _timed(lambda m=m: logger_only(m == "logged+scene"))
                 only[m].append(ow)
                 only_cpu[m].append(oc)
             wall[m].append(w)
             cpu[m].append(c)
+            main_cpu[m].append(tc)
+            blocked[m].append(tb)
     med = statistics.median
     p = med(wall["plain"])
     pc = med(cpu["plain"])
@@ -197,6 +238,11 @@ def bench_mujoco(*, runs: int, duration_s: float, viz_rate_hz: float, out: Path)
         "runs": runs,
         "wall_s": {m: med(v) for m, v in wall.items()},
         "cpu_s": {m: med(v) for m, v in cpu.items()},
+        "sim_thread_cpu_s": {m: med(v) for m, v in main_cpu.items()},
+        "sim_thread_waits_s": {m: med(v) for m, v in blocked.items()},
+        "sim_thread_overhead_pct": {
+            m: 100.0 * (med(main_cpu[m]) + med(blocked[m]) - med(main_cpu["plain"]))
+            / med(main_cpu["plain"]) for m in modes[1:]},
         "overhead_wall_pct": {m: 100.0 * (med(wall[m]) - p) / p for m in modes[1:]},
         "logger_only_wall_s": {m: med(v) for m, v in only.items()},
         "logger_only_pct_of_plain_wall": {m: 100.0 * med(v) / p for m, v in only.items()},
@@ -229,6 +275,14 @@ def _print_mujoco(r: dict) -> None:
               f"{'' if bps is None else f'{bps / 1e3:9.1f}':>9s}")
     print("cpu s: process CPU time (both threads); logger s / logger cpu: the logger alone on "
           "the same rows (open, messages, scene, metrics, close), wall / CPU")
+    print(f"{'mode':14s} {'sim thread cpu s':>16s} {'waits s':>8s} {'overhead':>9s}")
+    for m, v in r["sim_thread_cpu_s"].items():
+        ov = r["sim_thread_overhead_pct"].get(m)
+        print(f"{m:14s} {v:16.3f} {r['sim_thread_waits_s'][m]:8.3f} "
+              f"{'' if ov is None else f'{ov:8.1f}%':>9s}")
+    print("sim thread: CPU time of the simulation's thread and its waits on the writer thread "
+          "(the previous batch not yet written); their sum over plain's CPU is about the wall "
+          "overhead where a core is free for the writer")
 
 
 def main(argv: list[str] | None = None) -> int:
