@@ -145,7 +145,7 @@ class DeviceScene:
             for t in range(m.ntendon)
         ]
         self.rope_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, ROPE_TENDON)
-        self._templates: dict[Any, tuple[bytes, tuple[int, ...]]] = {}
+        self._templates: dict[Any, tuple[bytes, Any]] = {}
         #: (wrap addresses, wrap counts) -> (the drawn tendons' layout, their points' rows)
         self._gather: dict[tuple[int, ...], tuple[tuple[tuple[int, int], ...], np.ndarray]] = {}
         self.pose(0.0, 0.0, 0.0, 0.0)
@@ -318,6 +318,8 @@ class DeviceScene:
         """
         d = self.data
         m = len(ns)
+        if m == 0:
+            return []
         nb = len(self.body_frames) - 1
         ex = [[*(float(tf["translation"][k]) for k in "xyz"),
                *(float(tf["rotation"][k]) for k in "xyzw")] for tf in extra]
@@ -328,8 +330,9 @@ class DeviceScene:
         layouts: list[tuple[tuple[int, int], ...]] = []
         poses = np.asarray(poses, dtype=float)
         finite = np.all(np.isfinite(poses), axis=1).tolist()
-        replay = self._plant.replay_pose
+        replay = self._plant.pose_replayer(d, kinematics_only=True)
         wrap = d.wrap_xpos.reshape(-1, 3)
+        xpos, xquat, wrapadr, wrapnum = d.xpos, d.xquat, d.ten_wrapadr, d.ten_wrapnum  # views
         gather = self._gather
         for i, pose in enumerate(poses.tolist()):
             if not finite[i]:
@@ -337,11 +340,11 @@ class DeviceScene:
                 layouts.append(())
                 continue
             # Not mj_forward: it would call the control callback of a MuJoCo run in progress.
-            replay(d, *pose, kinematics_only=True)
+            replay(*pose)
             shown[i] = True
-            pos[i] = d.xpos[1:]
-            quat[i] = d.xquat[1:]
-            key = (*d.ten_wrapadr.tolist(), *d.ten_wrapnum.tolist())
+            pos[i] = xpos[1:]
+            quat[i] = xquat[1:]
+            key = (*wrapadr.tolist(), *wrapnum.tolist())
             hit = gather.get(key)
             if hit is None:  # the tendons drawn at this wrapping, and their points' rows
                 drawn = self._drawn_tendons()
@@ -357,15 +360,17 @@ class DeviceScene:
         shown &= np.all(np.isfinite(tf_vals), axis=1)
         rgba = self.rope_rgbas(np.asarray(force_n, dtype=float), np.asarray(force_ref_n, dtype=float))
         line_vals = [np.concatenate([p, c]) for p, c in zip(pts, rgba)]
-        for i in np.flatnonzero(shown):
-            if not np.all(np.isfinite(line_vals[i])):
-                shown[i] = False
+        lens = np.fromiter(map(len, line_vals), dtype=np.int64, count=m)  # >= 4: the colour
+        offs = np.zeros(m, dtype=np.int64)
+        np.cumsum(lens[:-1], out=offs[1:])
+        flat = np.concatenate(line_vals)
+        shown &= np.logical_and.reduceat(np.isfinite(flat), offs)  # all of each instant's
         tf_tmpl, tf_holes = self._tf_template(tuple(str(tf["child_frame_id"]) for tf in extra))
         pick_tf = _pick(tf_holes)
         tf_vals[~shown] = 0.0
         tf_toks = float_tokens(tf_vals)
-        line_toks = float_tokens(np.concatenate([v if ok else np.zeros(len(v))
-                                                 for v, ok in zip(line_vals, shown)]))
+        flat[np.repeat(~shown, lens)] = 0.0
+        line_toks = float_tokens(flat)
         w = tf_vals.shape[1]
         out: list[tuple[bytes, bytes] | None] = []
         at = 0
@@ -378,9 +383,9 @@ class DeviceScene:
             sec, nsec = divmod(int(ns[i]), 1_000_000_000)
             st = [b"%d" % sec, b"%d" % nsec]
             toks = st + tf_toks[i * w : (i + 1) * w]
-            ln_tmpl, ln_holes = self._lines_template(layouts[i])
+            ln_tmpl, pick_ln = self._lines_template(layouts[i])
             ltoks = st + lt
-            out.append((tf_tmpl % pick_tf(toks), ln_tmpl % _pick(ln_holes)(ltoks)))
+            out.append((tf_tmpl % pick_tf(toks), ln_tmpl % pick_ln(ltoks)))
         return out
 
     def _tf_template(self, extra: tuple[str, ...]) -> tuple[bytes, tuple[int, ...]]:
@@ -397,10 +402,10 @@ class DeviceScene:
             hit = self._templates[key] = json_template({"transforms": tfs})
         return hit
 
-    def _lines_template(self, layout: tuple[tuple[int, int], ...]) -> tuple[bytes, tuple[int, ...]]:
+    def _lines_template(self, layout: tuple[tuple[int, int], ...]) -> tuple[bytes, Any]:
         """Returns the template of the tendons' SceneUpdate for a layout ((tendon, wrap
-        points), ...): holes 0, 1: sec, nsec; then each tendon's points x y z in turn; then
-        the rope's colour r g b a."""
+        points), ...) and f(tokens) -> its arguments (:func:`_pick`): holes 0, 1: sec, nsec;
+        then each tendon's points x y z in turn; then the rope's colour r g b a."""
         key = ("lines", layout)
         hit = self._templates.get(key)
         if hit is None:
@@ -417,7 +422,8 @@ class DeviceScene:
                     h += 3
                 rgba = rope_rgba if t == self.rope_id else self.model.tendon_rgba[t]
                 ents.append(self._tendon_entity(st, t, names[t], pts, rgba))
-            hit = self._templates[key] = json_template({"deletions": [], "entities": ents})
+            tmpl, holes = json_template({"deletions": [], "entities": ents})
+            hit = self._templates[key] = (tmpl, _pick(holes))
         return hit
 
     # -- camera ---------------------------------------------------------------------------

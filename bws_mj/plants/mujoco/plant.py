@@ -513,22 +513,38 @@ def replay_pose(data: mujoco.MjData, motor_angle_rad: float, trolley1_x_m: float
     the process-global control callback: while a MuJoCo run is in progress (the MCAP
     writer's 3D scene, from its thread) mj_forward would run that run's controller.
     """
+    pose_replayer(data, kinematics_only=kinematics_only)(
+        motor_angle_rad, trolley1_x_m, trolley2_x_m, torso_z_m)
+
+
+def pose_replayer(data: mujoco.MjData, *, kinematics_only: bool = False) -> Any:
+    """Returns f(motor_angle_rad, trolley1_x_m, trolley2_x_m, torso_z_m): :func:`replay_pose`
+    on ``data``, its addresses and arrays looked up once (the MCAP's 3D scene poses a
+    thousand instants a run)."""
     m = data.model
     motor, x1, xw, torso, mocap, z0 = pose_addresses(m)
-    if motor >= 0:
-        data.qpos[motor] = motor_angle_rad
-    data.qpos[x1] = trolley1_x_m
-    data.qpos[xw] = trolley2_x_m
-    if torso >= 0:
-        data.qpos[torso] = torso_z_m
-    else:
-        data.mocap_pos[mocap, 2] = z0 + torso_z_m
-    data.qvel[:] = 0.0
-    if kinematics_only:
-        mujoco.mj_kinematics(m, data)
-        mujoco.mj_comPos(m, data)
-        mujoco.mj_tendon(m, data)
-        mujoco.mj_camlight(m, data)
-    else:
-        mujoco.mj_forward(m, data)
+    qpos, qvel, mocap_pos = data.qpos, data.qvel, data.mocap_pos
+    kin, com, ten, cam, fwd = (mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_tendon,
+                               mujoco.mj_camlight, mujoco.mj_forward)
+
+    def replay(motor_angle_rad: float, trolley1_x_m: float, trolley2_x_m: float,
+               torso_z_m: float) -> None:
+        if motor >= 0:
+            qpos[motor] = motor_angle_rad
+        qpos[x1] = trolley1_x_m
+        qpos[xw] = trolley2_x_m
+        if torso >= 0:
+            qpos[torso] = torso_z_m
+        else:
+            mocap_pos[mocap, 2] = z0 + torso_z_m
+        qvel[:] = 0.0
+        if kinematics_only:
+            kin(m, data)
+            com(m, data)
+            ten(m, data)
+            cam(m, data)
+        else:
+            fwd(m, data)
+
+    return replay
 
