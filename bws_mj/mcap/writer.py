@@ -410,30 +410,24 @@ class RunLogger:
                                              np.array(vs, dtype=np.int64),
                                              np.array(vt, dtype=np.int64),
                                              [d for r in at_rows for _, d in viz[r]])
-            ends = np.append(starts, len(blob))  # ends[i]: where record i starts (or the end)
+            # Each instant's records go after its row's k: one insert per array, one slice
+            # of the rows' records per instant.
+            n_viz = [len(viz[r]) for r in at_rows]
+            at = np.repeat((np.asarray(at_rows, dtype=np.int64) + 1) * k, n_viz)
+            ends = np.append(starts, len(blob))
             vends = np.append(vstarts, len(vblob))
-            parts, p_st, p_c, p_t = [], [], [], []
-            base = 0
-            i = j = 0  # next row record, next viz record
-            for r in at_rows + [None]:
-                e = len(starts) if r is None else (r + 1) * k
-                parts.append(blob[ends[i] : ends[e]])
-                p_st.append(starts[i:e] - ends[i] + base)
-                p_c.append(cids[i:e])
-                p_t.append(times[i:e])
-                base += int(ends[e] - ends[i])
-                i = e
-                if r is None:
-                    break
-                m = len(viz[r])
-                parts.append(vblob[vends[j] : vends[j + m]])
-                p_st.append(vstarts[j : j + m] - vends[j] + base)
-                p_c.append(np.array(vc[j : j + m], dtype=np.int64))
-                p_t.append(np.array(vt[j : j + m], dtype=np.int64))
-                base += int(vends[j + m] - vends[j])
-                j += m
+            lens = np.insert(np.diff(ends), at, np.diff(vends))
+            cut = [0, *(int(ends[(r + 1) * k]) for r in at_rows), len(blob)]
+            vcut = vends[np.concatenate([[0], np.cumsum(n_viz)])].tolist()
+            parts = [blob[cut[0] : cut[1]]]
+            for i in range(len(at_rows)):
+                parts.append(vblob[vcut[i] : vcut[i + 1]])
+                parts.append(blob[cut[i + 1] : cut[i + 2]])
             blob = b"".join(parts)
-            starts, cids, times = (np.concatenate(p) for p in (p_st, p_c, p_t))
+            starts = np.zeros(len(lens), dtype=np.int64)
+            np.cumsum(lens[:-1], out=starts[1:])
+            cids = np.insert(cids, at, np.array(vc, dtype=np.int64))
+            times = np.insert(times, at, np.array(vt, dtype=np.int64))
         self._writer.add_records(cids, times, blob, starts)
         if n_rows:
             self._last_ns = max(self._last_ns, int(ns[-1]))
@@ -446,11 +440,19 @@ class RunLogger:
         """
         t = rows[:, 0]
         kk = np.floor(t * self.viz_rate_hz + 1e-9).astype(np.int64)
-        picked = []
-        for r in range(len(t)):
-            if kk[r] >= self._viz_next:
-                self._viz_next = int(kk[r]) + 1
-                picked.append(r)
+        if len(kk) and np.all(kk[1:] >= kk[:-1]):  # rows in time order: at once
+            # the first row of each instant from the next one on
+            first = np.ones(len(kk), dtype=bool)
+            first[1:] = kk[1:] > kk[:-1]
+            picked = np.flatnonzero(first & (kk >= self._viz_next)).tolist()
+            if picked:
+                self._viz_next = int(kk[picked[-1]]) + 1
+        else:
+            picked = []
+            for r in range(len(t)):
+                if kk[r] >= self._viz_next:
+                    self._viz_next = int(kk[r]) + 1
+                    picked.append(r)
         if not picked:
             return {}
         sel = rows[picked]
