@@ -10,7 +10,12 @@ alike; the medians of wall-clock and of process CPU time are reported (CPU time 
 steadier figure where other jobs share the cores). The logged run includes opening the
 file, the metadata (two `git` calls), every message, the metrics and the summary. A third
 figure, "logger cpu", times the logger alone on the rows of the same run: the work the
-logging adds, without the noise of the difference of two run times.
+logging adds, without the noise of the difference of two run times. With ``--plant
+mujoco`` a last table gives the simulation thread's own CPU time and its waits on the
+writer thread: the logging moves to simulate's writer thread (and the scene's build to a
+thread of its own), so where a second core is free the wall time a run gains is about what
+that thread gains; on a machine whose cores are busy with other jobs the wall time follows
+the process's CPU time instead.
 
     .venv/bin/python benchmarks/bench_mcap.py [--runs 5] [--duration 20] [--controller adaptive]
     .venv/bin/python benchmarks/bench_mcap.py --plant mujoco [--runs 5] [--viz-rate 60]

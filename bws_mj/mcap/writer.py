@@ -10,7 +10,11 @@ of that time. Its channels are those of :mod:`bws_mj.mcap.schemas`, its metadata
 those of :mod:`bws_mj.mcap.provenance`; with ``scene`` it also carries the device in 3D
 (:mod:`bws_mj.mcap.scene3d`: geometry once, body transforms and tendons at ``viz_rate_hz``,
 from the logged rows) and it attaches the Foxglove layout ``bws-review.json``, the
-parameters as TOML and, with the scene, the compiled MJCF.
+parameters as TOML and, with the scene, the compiled MJCF. ``scene=True`` builds the scene
+(MuJoCo compiles and the MJCF, which release the GIL) in a thread of its own from
+:meth:`RunLogger.open` on, so that the simulation starts meanwhile; the first write after
+open() writes its part of the file, in the order a logger given the scene built writes it
+(the same bytes).
 
 A render logs its frames after the run: ``hold_rows`` keeps the rows until a frame (or the
 end) of a later time releases them, so that series, scene and video stay in time order.
@@ -23,7 +27,13 @@ clean "interrupted" end by ``loop.simulate``) and divergence give a complete fil
 summary or footer, but every chunk written before the kill is complete, and
 :func:`bws_mj.mcap.read_info` / :func:`bws_mj.mcap.read_timeseries` with ``recover=True``
 read it back (video frames and transforms wait at most ``FLUSH_INTERVAL_S`` of wall time
-in an open chunk).
+in an open chunk). Of the threads: ``simulate`` hands each batch to one writer thread and
+waits for it before handing the next, so at most one batch is in flight, and every batch
+is written before the run returns; the scene's thread writes nothing: until the first
+write after open() joins it (the first batch), the file on disk has header, metadata, the
+layout and the parameters but not the scene's part, and an error building the scene is
+raised there (in ``simulate``'s thread through its writer) as a McapError, the file
+closing readably with ``bws.end`` "error".
 """
 
 from __future__ import annotations
