@@ -43,6 +43,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -160,6 +161,7 @@ class RunLogger:
         self._scene: Any = scene if scene not in (False, None) else None
         self._scene_build: Any = None  # the thread building it (scene=True), until joined
         self._scene_made: list[Any] = []  # what that thread made: (scene, MJCF), or an error
+        self._scene_lock = threading.Lock()  # held while the scene's part is written
         self.viz_rate_hz = float(viz_rate_hz)
         self.hold_rows = bool(hold_rows)
         from bws_mj.plants import plant_log_signals
@@ -274,8 +276,8 @@ class RunLogger:
     def scene(self) -> Any:
         """The 3D scene (a :class:`bws_mj.mcap.scene3d.DeviceScene`), or None without one.
 
-        With ``scene=True`` it is built from :meth:`open` on in a thread of its own (two
-        MuJoCo compiles and the MJCF, about 0.1 s, that release the GIL), while the caller
+        With ``scene=True`` it is built from :meth:`open` on in a thread of its own (its
+        model's compiles and the MJCF, about 25 ms of CPU, that release the GIL), while the caller
         goes on to make the plant and run; the file's scene part (the MJCF attachment,
         the 3D channels, the geometry) is written, in the order a logger that built it
         first would write it, by the first call that writes anything after open().
@@ -286,8 +288,6 @@ class RunLogger:
 
     def _start_scene(self) -> None:
         """Starts the thread that builds the DeviceScene and its MJCF (scene=True)."""
-        import threading
-
         from bws_mj.mcap.scene3d import DeviceScene
 
         params, effects, made = self.params, self.plant_options, self._scene_made
@@ -306,22 +306,27 @@ class RunLogger:
         """Waits for the scene built since open() and writes its part of the file: the MJCF
         attachment, the 3D channels and the geometry, then flushes; raises McapError (once;
         the logger then goes on without a scene) where it could not be built."""
-        build, self._scene_build = self._scene_build, None
-        if build is None:
-            return
-        build.join()
-        made = self._scene_made.pop()
-        if isinstance(made, BaseException):
-            self._scene = None
-            raise McapError(f"the 3D scene of {str(self.path)!r} could not be built: "
-                            f"{type(made).__name__}: {made}") from made
-        self._scene, xml, geometry = made
-        with signals_held():
-            self._writer.add_attachment(create_time=0, log_time=0, name="scene.xml",
-                                        media_type="application/xml", data=xml.encode())
-            self._open_scene(geometry)
-            # Not _flush: FLUSH_INTERVAL_S counts from open(), as where the scene came first.
-            self._writer.flush()
+        with self._scene_lock:  # a second caller waits until the part is written
+            build = self._scene_build
+            if build is None:
+                return
+            try:
+                build.join()
+                made = self._scene_made.pop()
+                if isinstance(made, BaseException):
+                    self._scene = None
+                    raise McapError(f"the 3D scene of {str(self.path)!r} could not be built: "
+                                    f"{type(made).__name__}: {made}") from made
+                self._scene, xml, geometry = made
+                with signals_held():
+                    self._writer.add_attachment(create_time=0, log_time=0, name="scene.xml",
+                                                media_type="application/xml", data=xml.encode())
+                    self._open_scene(geometry)
+                    # Not _flush: FLUSH_INTERVAL_S counts from open(), as where the scene
+                    # came first.
+                    self._writer.flush()
+            finally:
+                self._scene_build = None
 
     def _attach(self, *, with_scene: bool = True) -> None:
         """Attaches the Foxglove layout, the parameters (TOML) and, with a scene, the MJCF
