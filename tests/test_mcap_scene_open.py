@@ -128,3 +128,41 @@ def test_geometry_model_is_the_scene_model_but_for_texture_pixels(effects):
     for name in ("xpos", "xquat", "wrap_xpos", "ten_length", "cam_xpos", "cam_xmat"):
         np.testing.assert_array_equal(getattr(dg, name), getattr(df, name), err_msg=name)
     assert spec.to_xml() == plant.scene_xml(PARAMS, **effects)  # the spec keeps its textures
+
+
+def test_mujoco_compiled_in_another_thread_leaves_a_mujoco_run_unchanged():
+    """MuJoCo calls the process-global control callback from every compile and mj_forward,
+    in any thread; the run's callback must ignore them (the logger's scene compiles while
+    a run steps)."""
+    import threading
+
+    from bws_mj.loop import simulate
+    from bws_mj.params import load_params
+    from bws_mj.plants.mujoco import plant
+
+    params = load_params("rate_1khz")
+    sc = Scenario("constant", "full", 2.0)
+    kw = dict(plant="mujoco", control_rate_hz=1000.0, log_rate_hz=1000.0, progress=False)
+    alone = simulate(params, sc, "force-integral", **kw).data
+    stop = threading.Event()
+    compiles = [0]
+
+    def compile_meanwhile() -> None:
+        while not stop.is_set():
+            spec = plant.scene_spec(params)  # compiles (L0), and mj_forward
+            spec.compile()
+            compiles[0] += 1
+
+    th = threading.Thread(target=compile_meanwhile)
+    th.start()
+    try:
+        while compiles[0] == 0:  # compiling already when the run starts
+            stop.wait(0.001)
+        before = compiles[0]
+        beside = simulate(params, sc, "force-integral", **kw).data
+        during = compiles[0] - before
+    finally:
+        stop.set()
+        th.join()
+    assert during >= 2
+    np.testing.assert_array_equal(beside, alone)

@@ -125,12 +125,28 @@ _f64_ptr = _pointer_from_address(types.float64)
 _i64_ptr = _pointer_from_address(types.int64)
 
 
+@intrinsic
+def _address_of(typingctx, ptr):  # pragma: no cover - compiled
+    """Returns the address (int64) a raw pointer holds."""
+    if not isinstance(ptr, (types.RawPointer, types.CPointer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.ptrtoint(args[0], context.get_value_type(types.int64))
+
+    return types.int64(ptr), codegen
+
+
 #: The arrays the callback reaches, by name; each has 3 slots (address, length, columns).
 CTX_ARRAYS = ("cfg", "cstate", "out", "est", "sv", "sig", "log", "acc", "pcfg", "pstate", "run",
               "qpos", "qvel", "ctrl", "ten_length", "ten_velocity", "mocap_pos")
 (X_CFG, X_CST, X_OUT, X_EST, X_SV, X_SIG, X_LOG, X_ACC, X_PCFG, X_PST, X_RUN,
  X_QPOS, X_QVEL, X_CTRL, X_TL, X_TV, X_MOCAP) = range(0, 3 * len(CTX_ARRAYS), 3)
-CTX_SIZE = 3 * len(CTX_ARRAYS)
+#: The address of the run's mjData: the callback does nothing for any other (MuJoCo calls
+#: the process-global callback from every mj_forward and model compile, in any thread:
+#: the MCAP logger compiles its 3D scene while a run steps).
+X_DATA = 3 * len(CTX_ARRAYS)
+CTX_SIZE = X_DATA + 1
 #: Lives for the whole process: its address is compiled into the callback.
 _CTX = np.zeros(CTX_SIZE, dtype=np.int64)
 _CTX_ADDR = int(_CTX.ctypes.data)
@@ -152,6 +168,8 @@ def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
     @numba.cfunc(types.void(types.voidptr, types.voidptr))  # nopython is the default
     def _cb(m, d):  # pragma: no cover - compiled
         c = numba.carray(_i64_ptr(ctx_addr), (CTX_SIZE,))
+        if _address_of(d) != c[X_DATA]:  # not the run's data: another thread's MuJoCo call
+            return
 
         def arr(slot):
             return numba.carray(_f64_ptr(c[slot]), (c[slot + 1],))
@@ -214,6 +232,7 @@ def run_mujoco_chunk(kernels: Any, controller: Any, sv: np.ndarray, sig: np.ndar
     try:
         for slot, a in arrays:
             _put(slot, a)
+        _CTX[X_DATA] = d._address
         mujoco.set_mjcb_control(cb.ctypes)
         total = (k1 - k0) * plant.substeps
         block = max(plant.substeps, 1000 * plant.substeps)
