@@ -10,7 +10,11 @@ of that time. Its channels are those of :mod:`bws_mj.mcap.schemas`, its metadata
 those of :mod:`bws_mj.mcap.provenance`; with ``scene`` it also carries the device in 3D
 (:mod:`bws_mj.mcap.scene3d`: geometry once, body transforms and tendons at ``viz_rate_hz``,
 from the logged rows) and it attaches the Foxglove layout ``bws-review.json``, the
-parameters as TOML and, with the scene, the compiled MJCF.
+parameters as TOML and, with the scene, the compiled MJCF. ``scene=True`` builds the scene
+(MuJoCo compiles and the MJCF, which release the GIL) in a thread of its own from
+:meth:`RunLogger.open` on, so that the simulation starts meanwhile; the first write after
+open() writes its part of the file, in the order a logger given the scene built writes it
+(the same bytes).
 
 A render logs its frames after the run: ``hold_rows`` keeps the rows until a frame (or the
 end) of a later time releases them, so that series, scene and video stay in time order.
@@ -23,7 +27,13 @@ clean "interrupted" end by ``loop.simulate``) and divergence give a complete fil
 summary or footer, but every chunk written before the kill is complete, and
 :func:`bws_mj.mcap.read_info` / :func:`bws_mj.mcap.read_timeseries` with ``recover=True``
 read it back (video frames and transforms wait at most ``FLUSH_INTERVAL_S`` of wall time
-in an open chunk).
+in an open chunk). Of the threads: ``simulate`` hands each batch to one writer thread and
+waits for it before handing the next, so at most one batch is in flight, and every batch
+is written before the run returns; the scene's thread writes nothing: until the first
+write after open() joins it (the first batch), the file on disk has header, metadata, the
+layout and the parameters but not the scene's part, and an error building the scene is
+raised there (in ``simulate``'s thread through its writer) as a McapError, the file
+closing readably with ``bws.end`` "error".
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -145,8 +156,12 @@ class RunLogger:
         if not (isinstance(viz_rate_hz, (int, float)) and math.isfinite(viz_rate_hz)
                 and viz_rate_hz > 0):
             raise McapError(f"the viz rate must be a number of Hz > 0, got {viz_rate_hz!r}")
-        #: The 3D scene (a bws_mj.mcap.scene3d.DeviceScene), built at open() for True; or None.
-        self.scene: Any = scene if scene not in (False, None) else None
+        # The 3D scene (a bws_mj.mcap.scene3d.DeviceScene; True: built from open() on, in a
+        # thread of its own; see the property scene), or None.
+        self._scene: Any = scene if scene not in (False, None) else None
+        self._scene_build: Any = None  # the thread building it (scene=True), until joined
+        self._scene_made: list[Any] = []  # what that thread made: (scene, MJCF), or an error
+        self._scene_lock = threading.Lock()  # held while the scene's part is written
         self.viz_rate_hz = float(viz_rate_hz)
         self.hold_rows = bool(hold_rows)
         from bws_mj.plants import plant_log_signals
@@ -180,7 +195,15 @@ class RunLogger:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
+        scene_error = None
         try:
+            if self._writer is not None and self._scene_build is not None:
+                try:
+                    self._open_rest()
+                except McapError as err:  # the file records it as the run's end, then it raises
+                    scene_error = err
+                    if exc_type is None:
+                        exc_type, exc = McapError, err
             if self._writer is not None and self.ended is None:
                 self._release(None)
                 if exc_type is None:
@@ -192,6 +215,8 @@ class RunLogger:
                 self._write_end({"ended": how, "message": msg, "simulated_s": self._last_t_s()})
         finally:
             self.close()
+        if scene_error is not None and exc is scene_error:
+            raise scene_error
         return False
 
     def open(self) -> None:
@@ -202,10 +227,6 @@ class RunLogger:
             self._fh = open(self.path, "wb")  # noqa: SIM115 - open until close()
         except OSError as exc:
             raise McapError(f"cannot write MCAP file {str(self.path)!r}: {exc.strerror}") from None
-        if self.scene is True:
-            from bws_mj.mcap.scene3d import DeviceScene
-
-            self.scene = DeviceScene(self.params, effects=self.plant_options)
         # What mcap.Writer writes with chunk_size, ZSTD, IndexType.ALL, chunking, statistics,
         # summary offsets, repeated channels and schemas, chunk and data CRCs; but a batch
         # of rows' messages in one call (bws_mj.mcap.chunks).
@@ -239,44 +260,117 @@ class RunLogger:
         )
         for name, record in records:
             self._writer.add_metadata(name, record)
+        if self._scene is True:  # built meanwhile: _open_rest writes its part when it is needed
+            self._start_scene()
+            self._attach(with_scene=False)
+            # No message is pending: this only hands the bytes so far to the OS (the file
+            # is the same as one flushed after the scene's part).
+            self._flush()
+            return
         self._attach()
-        if self.scene is not None:
+        if self._scene is not None:
             self._open_scene()
         self._flush()
 
-    def _attach(self) -> None:
-        """Attaches the Foxglove layout, the parameters (TOML) and, with a scene, the MJCF."""
+    @property
+    def scene(self) -> Any:
+        """The 3D scene (a :class:`bws_mj.mcap.scene3d.DeviceScene`), or None without one.
+
+        With ``scene=True`` it is built from :meth:`open` on in a thread of its own (its
+        model's compiles and the MJCF, about 25 ms of CPU, that release the GIL), while the caller
+        goes on to make the plant and run; the file's scene part (the MJCF attachment,
+        the 3D channels, the geometry) is written, in the order a logger that built it
+        first would write it, by the first call that writes anything after open().
+        """
+        if self._scene_build is not None:
+            self._open_rest()
+        return self._scene
+
+    def _start_scene(self) -> None:
+        """Starts the thread that builds the DeviceScene and its MJCF (scene=True)."""
+        from bws_mj.mcap.scene3d import DeviceScene
+
+        params, effects, made = self.params, self.plant_options, self._scene_made
+
+        def build() -> None:
+            try:
+                sc = DeviceScene(params, effects=effects)
+                made.append((sc, sc.mjcf_xml(), dumps(sc.geometry(stamp(0)))))
+            except BaseException as exc:  # noqa: BLE001 - handed to the thread that joins
+                made.append(exc)
+
+        self._scene_build = threading.Thread(target=build, name="bws-scene", daemon=True)
+        self._scene_build.start()
+
+    def _open_rest(self) -> None:
+        """Waits for the scene built since open() and writes its part of the file: the MJCF
+        attachment, the 3D channels and the geometry, then flushes; raises McapError (once;
+        the logger then goes on without a scene) where it could not be built."""
+        with self._scene_lock:  # a second caller waits until the part is written
+            build = self._scene_build
+            if build is None:
+                return
+            try:
+                build.join()
+                made = self._scene_made.pop()
+                if isinstance(made, BaseException):
+                    self._scene = None
+                    raise McapError(f"the 3D scene of {str(self.path)!r} could not be built: "
+                                    f"{type(made).__name__}: {made}") from made
+                self._scene, xml, geometry = made
+                with signals_held():
+                    self._writer.add_attachment(create_time=0, log_time=0, name="scene.xml",
+                                                media_type="application/xml", data=xml.encode())
+                    self._open_scene(geometry)
+                    # Not _flush: FLUSH_INTERVAL_S counts from open(), as where the scene
+                    # came first.
+                    self._writer.flush()
+            finally:
+                self._scene_build = None
+
+    def _attach(self, *, with_scene: bool = True) -> None:
+        """Attaches the Foxglove layout, the parameters (TOML) and, with a scene, the MJCF
+        (with_scene=False: not yet, :meth:`_open_rest` attaches it next)."""
         files = [(LAYOUT_NAME, "application/json", layout_text())]
         if hasattr(self.params, "to_toml"):
             files.append(("parameters.toml", "application/toml", self.params.to_toml()))
-        if self.scene is not None:
-            files.append(("scene.xml", "application/xml", self.scene.mjcf_xml()))
+        if with_scene and self._scene is not None:
+            files.append(("scene.xml", "application/xml", self._scene.mjcf_xml()))
         for name, media, text in files:
             self._writer.add_attachment(
                 create_time=0, log_time=0, name=name, media_type=media, data=text.encode()
             )
 
-    def _open_scene(self) -> None:
-        """Registers the 3D channels and writes the geometry (log time 0)."""
+    def _open_scene(self, geometry: bytes | None = None) -> None:
+        """Registers the 3D channels and writes the geometry (log time 0; its JSON, where
+        the scene's thread made it already)."""
         self._tf_cid = self._register(TOPIC_TRANSFORMS, FRAME_TRANSFORMS_SCHEMA)
         self._scene_cid = self._register(TOPIC_SCENE, SCENE_UPDATE_SCHEMA)
         cols = self.row_columns
         self._pose_idx = [cols.index(c) for c in _POSE_COLUMNS]
         self._rope_idx = [cols.index(c) for c in _ROPE_COLUMNS]
-        data = dumps(self.scene.geometry(stamp(0)))
+        data = dumps(self._scene.geometry(stamp(0))) if geometry is None else geometry
         self._add(self._scene_cid, 0, data)
 
     def close(self) -> None:
         """Writes the summary and index and closes the file (idempotent)."""
         if self._writer is None:
             return
+        scene_error = None
         with signals_held():
             try:
+                if self._scene_build is not None:  # the file has the scene's part, as always
+                    try:
+                        self._open_rest()
+                    except McapError as err:  # the file is still closed readably first
+                        scene_error = err
                 self._writer.finish()
             finally:
                 self._writer = None
                 self._fh.close()
                 self._fh = None
+        if scene_error is not None:
+            raise scene_error
 
     # -- time series --------------------------------------------------------------------
     def on_rows(self, rows: np.ndarray) -> None:
@@ -331,30 +425,24 @@ class RunLogger:
                                              np.array(vs, dtype=np.int64),
                                              np.array(vt, dtype=np.int64),
                                              [d for r in at_rows for _, d in viz[r]])
-            ends = np.append(starts, len(blob))  # ends[i]: where record i starts (or the end)
+            # Each instant's records go after its row's k: one insert per array, one slice
+            # of the rows' records per instant.
+            n_viz = [len(viz[r]) for r in at_rows]
+            at = np.repeat((np.asarray(at_rows, dtype=np.int64) + 1) * k, n_viz)
+            ends = np.append(starts, len(blob))
             vends = np.append(vstarts, len(vblob))
-            parts, p_st, p_c, p_t = [], [], [], []
-            base = 0
-            i = j = 0  # next row record, next viz record
-            for r in at_rows + [None]:
-                e = len(starts) if r is None else (r + 1) * k
-                parts.append(blob[ends[i] : ends[e]])
-                p_st.append(starts[i:e] - ends[i] + base)
-                p_c.append(cids[i:e])
-                p_t.append(times[i:e])
-                base += int(ends[e] - ends[i])
-                i = e
-                if r is None:
-                    break
-                m = len(viz[r])
-                parts.append(vblob[vends[j] : vends[j + m]])
-                p_st.append(vstarts[j : j + m] - vends[j] + base)
-                p_c.append(np.array(vc[j : j + m], dtype=np.int64))
-                p_t.append(np.array(vt[j : j + m], dtype=np.int64))
-                base += int(vends[j + m] - vends[j])
-                j += m
+            lens = np.insert(np.diff(ends), at, np.diff(vends))
+            cut = [0, *(int(ends[(r + 1) * k]) for r in at_rows), len(blob)]
+            vcut = vends[np.concatenate([[0], np.cumsum(n_viz)])].tolist()
+            parts = [blob[cut[0] : cut[1]]]
+            for i in range(len(at_rows)):
+                parts.append(vblob[vcut[i] : vcut[i + 1]])
+                parts.append(blob[cut[i + 1] : cut[i + 2]])
             blob = b"".join(parts)
-            starts, cids, times = (np.concatenate(p) for p in (p_st, p_c, p_t))
+            starts = np.zeros(len(lens), dtype=np.int64)
+            np.cumsum(lens[:-1], out=starts[1:])
+            cids = np.insert(cids, at, np.array(vc, dtype=np.int64))
+            times = np.insert(times, at, np.array(vt, dtype=np.int64))
         self._writer.add_records(cids, times, blob, starts)
         if n_rows:
             self._last_ns = max(self._last_ns, int(ns[-1]))
@@ -367,11 +455,19 @@ class RunLogger:
         """
         t = rows[:, 0]
         kk = np.floor(t * self.viz_rate_hz + 1e-9).astype(np.int64)
-        picked = []
-        for r in range(len(t)):
-            if kk[r] >= self._viz_next:
-                self._viz_next = int(kk[r]) + 1
-                picked.append(r)
+        if len(kk) and np.all(kk[1:] >= kk[:-1]):  # rows in time order: at once
+            # the first row of each instant from the next one on
+            first = np.ones(len(kk), dtype=bool)
+            first[1:] = kk[1:] > kk[:-1]
+            picked = np.flatnonzero(first & (kk >= self._viz_next)).tolist()
+            if picked:
+                self._viz_next = int(kk[picked[-1]]) + 1
+        else:
+            picked = []
+            for r in range(len(t)):
+                if kk[r] >= self._viz_next:
+                    self._viz_next = int(kk[r]) + 1
+                    picked.append(r)
         if not picked:
             return {}
         sel = rows[picked]
@@ -533,6 +629,8 @@ class RunLogger:
             raise McapError(
                 f"MCAP file {str(self.path)!r} is not open (use RunLogger as a context manager)"
             )
+        if self._scene_build is not None:  # the first write after open(): the scene's part
+            self._open_rest()
 
     def _last_t_s(self) -> float:
         return 0.0 if self.last_t_s is None else float(self.last_t_s)
