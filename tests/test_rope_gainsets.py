@@ -33,13 +33,8 @@ def test_mujoco_map_is_the_lumped_map_at_a_fine_step():
     central differences do not depend on the perturbation over two decades (1e-9, 1e-7)."""
     gs = load_gainset("rate_5khz")
     lumped = st.spectral_radius(gs.params, gs.controller_spec(), gs.control_rate_hz)
-    radii = []
-    for eps in (1e-9, 1e-7):
-        old, st.MUJOCO_PERTURBATION = st.MUJOCO_PERTURBATION, eps
-        try:
-            radii.append(st.spectral_radius_mujoco(gs.params, gs.controller_spec(), gs.control_rate_hz))
-        finally:
-            st.MUJOCO_PERTURBATION = old
+    radii = [st.spectral_radius_mujoco(gs.params, gs.controller_spec(), gs.control_rate_hz,
+                                       perturbation=eps) for eps in (1e-9, 1e-7)]
     assert abs(radii[0] - radii[1]) < 1e-4
     assert radii[0] == pytest.approx(lumped, abs=0.005)
 

@@ -229,7 +229,7 @@ class DeviceScene:
         vals = (motor_angle_rad, trolley1_x_m, trolley2_x_m, torso_z_m)
         if not all(math.isfinite(v) for v in vals):
             return False
-        # Not mj_forward: it would call the control callback of a MuJoCo run in progress.
+        # Kinematics only (replay_pose): the picture needs no dynamics.
         self._plant.replay_pose(self.data, *vals, kinematics_only=True)
         return True
 
@@ -339,7 +339,7 @@ class DeviceScene:
                 pts.append(np.zeros(0))
                 layouts.append(())
                 continue
-            # Not mj_forward: it would call the control callback of a MuJoCo run in progress.
+            # Kinematics only (replay_pose): the picture needs no dynamics.
             replay(*pose)
             shown[i] = True
             pos[i] = xpos[1:]

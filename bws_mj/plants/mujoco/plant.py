@@ -518,9 +518,10 @@ def replay_pose(data: mujoco.MjData, motor_angle_rad: float, trolley1_x_m: float
 
     Works on any model from this module (device or scene, either screw, either torso).
     ``kinematics_only`` runs only what places bodies, tendon paths and cameras
-    (mj_kinematics, mj_comPos, mj_tendon, mj_camlight) instead of mj_forward, which calls
-    the process-global control callback: while a MuJoCo run is in progress (the MCAP
-    writer's 3D scene, from its thread) mj_forward would run that run's controller.
+    (mj_kinematics, mj_comPos, mj_tendon, mj_camlight) instead of mj_forward: what a
+    picture needs (the MCAP's 3D scene poses a thousand instants a run). mj_forward also
+    calls the process-global control callback, which does nothing for any mjData but its
+    run's (bws_mj.loop.mujoco_driver, X_DATA).
     """
     pose_replayer(data, kinematics_only=kinematics_only)(
         motor_angle_rad, trolley1_x_m, trolley2_x_m, torso_z_m)
