@@ -120,10 +120,20 @@ def uninstall(old: dict[signal.Signals, Any]) -> None:
 
 
 def finished() -> None:
-    """Says the command has done its work: from now on SIGINT/SIGTERM/SIGHUP are ignored."""
+    """Says the command has done its work: from now on SIGINT/SIGTERM/SIGHUP are ignored.
+
+    It also clears CPython's record of a KeyboardInterrupt that left a string ``exec`` or
+    ``eval``: a signal's KeyboardInterrupt can land inside one (``dataclasses`` and
+    ``namedtuple`` build their methods that way, at import), and although the command
+    catches it, CPython remembers it and a ``python -m bws_mj.cli`` process then ends by
+    SIGINT (exit -2) instead of with its own exit code. Every string exec clears that
+    record before it runs (``run_eval_code_obj`` in CPython's pythonrun.c), so an empty one
+    does. A CI run met it: SIGINT 0.62 s into a lumped ``bws simulate``.
+    """
     if _main_thread():
         for sig in STOP_SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
+    exec("")  # clears the record (see above); ignoring the signals first keeps it clear
 
 
 @contextmanager

@@ -98,3 +98,29 @@ def test_signals_at_random_moments_leave_nothing_or_a_complete_run(tmp_path):
         problems = list(pool.map(lambda s: _trial(tmp_path / f"t{s}", s), range(TRIALS)))
     problems = [p for p in problems if p]
     assert not problems, "\n\n".join(problems)
+
+
+_CHILD = """\
+import bws_mj.commands.layout as layout
+
+def run(args):  # the signal's KeyboardInterrupt lands inside a string exec, as in an import's dataclass
+    exec("import os, signal\\nos.kill(os.getpid(), signal.{sig})\\nfor _ in range(10**7): pass")
+    return 0
+
+layout.run = run
+from bws_mj.cli import console
+console()
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_inside_a_string_exec_keeps_the_exit_code_under_python_m(tmp_path, sig):
+    # CPython remembers a KeyboardInterrupt that left a string exec even once caught, and a
+    # `python -m` process then ended by SIGINT (-2): a CI run of the trials above met it.
+    (tmp_path / "kbi_child.py").write_text(_CHILD.format(sig=sig.name))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    r = subprocess.run([sys.executable, "-m", "kbi_child", "layout", "--out", str(tmp_path / "l.svg")],
+                       env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == EXIT_CODES[sig.value], r.stderr
+    assert r.stderr == "bws layout: interrupted\n"
+    assert not (tmp_path / "l.svg").exists()
