@@ -76,7 +76,30 @@ def console() -> None:
     from bws_mj import interrupts
 
     interrupts.install()
+    _no_gl_in_this_process(sys.argv[1:])
     sys.exit(_command(None))
+
+
+#: Whether :func:`_no_gl_in_this_process` set MUJOCO_GL (the user did not).
+_GL_DISABLED_BY_BWS = False
+
+
+def _no_gl_in_this_process(args: list[str]) -> None:
+    """Sets ``MUJOCO_GL=disable`` for the ``bws`` process where the user left it unset and the
+    command is not ``viewer``, the only one that draws in this process (``bws render`` draws in
+    a worker process that sets its own MUJOCO_GL).
+
+    Unset, MuJoCo and dm_control take GLFW at import, and the glfw package reads its library's
+    version by running a Python child on pipes: about 20 ms of every command, and a child that
+    printed a traceback (BrokenPipeError) onto bws's stderr when a signal ended bws's start-up
+    beside it."""
+    global _GL_DISABLED_BY_BWS
+    import os
+
+    command = next((a for a in args if not a.startswith("-")), None)
+    if "MUJOCO_GL" not in os.environ and command != "viewer":
+        os.environ["MUJOCO_GL"] = "disable"
+        _GL_DISABLED_BY_BWS = True
 
 
 def _command(argv: list[str] | None) -> int:
@@ -112,7 +135,7 @@ def _main(argv: list[str] | None) -> int:
         # A library failing to load (MuJoCo reads MUJOCO_GL at import) is the set-up's fault.
         import os
 
-        gl = os.environ.get("MUJOCO_GL")
+        gl = None if _GL_DISABLED_BY_BWS else os.environ.get("MUJOCO_GL")
         hint = (f" MUJOCO_GL={gl!r} is set: valid values are egl, osmesa, glfw, or unset it"
                 f" (see README, offscreen GL)." if gl else "")
         print(f"bws: error: could not load the simulation libraries: {exc}.{hint}", file=sys.stderr)

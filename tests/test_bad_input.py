@@ -127,11 +127,39 @@ def test_sigint_during_start_up_is_a_clean_exit(tmp_path, delay_s):
     time.sleep(delay_s)
     child.send_signal(signal.SIGINT)
     out, err = child.communicate(timeout=120)
-    # 130, or ended by SIGINT itself (-2; a shell shows both as 130): Python re-raises the
-    # signal at exit when the interrupt landed in code run through PyRun (inside an import).
-    assert child.returncode in (130, -signal.SIGINT), err
+    # 130, never -2: CPython ends a `python -m` process by SIGINT where the interrupt once left
+    # a string exec (a dataclass built inside an import), unless bws clears that record.
+    assert child.returncode == 130, err
     assert "Traceback" not in err
     assert "interrupted" in out + err
+
+
+def test_the_bws_process_loads_no_glfw_unless_it_is_the_viewer(tmp_path, monkeypatch):
+    # GLFW's import runs a Python child on pipes (its library's version) whose traceback reached
+    # bws's stderr when a signal ended bws's start-up: only the viewer draws in this process.
+    import subprocess
+    import sys
+
+    from bws_mj import cli
+
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"} | {"PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-X", "importtime", "-m", "bws_mj.cli", "simulate", "--plant",
+                        "mujoco", "--params", "rate_2khz", "--duration", "0.05", "--out",
+                        str(tmp_path / "o")], env=env, cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    imported = {ln.rsplit("|", 1)[-1].strip() for ln in r.stderr.splitlines() if ln.startswith("import time:")}
+    assert "mujoco" in imported and "glfw" not in imported
+    for argv, user, expect in [(["viewer"], None, None), (["--version"], None, "disable"),
+                               (["simulate", "--plant", "mujoco"], "egl", "egl")]:
+        monkeypatch.setattr(cli, "_GL_DISABLED_BY_BWS", False)
+        if user is None:
+            monkeypatch.delenv("MUJOCO_GL", raising=False)
+        else:
+            monkeypatch.setenv("MUJOCO_GL", user)
+        cli._no_gl_in_this_process(argv)
+        assert os.environ.get("MUJOCO_GL") == expect, argv
+        assert cli._GL_DISABLED_BY_BWS == (user is None and expect is not None)
 
 
 def test_a_long_run_without_a_terminal_prints_progress_lines(monkeypatch, capsys):
