@@ -20,6 +20,7 @@ from bws_mj.errors import ParameterError
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
 from bws_mj.plants.mujoco import kernels as K
+from bws_mj.plants.mujoco import rope_nodes, rope_sections
 from bws_mj.plants.mujoco.model import ModelOptions, build_model
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import Scenario
@@ -61,7 +62,7 @@ def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6,
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
     mujoco.mj_tendon(m, d)
-    K.init_rope_nodes(pl.pcfg, pl.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0)
+    rope_nodes.init_rope_nodes(pl.pcfg, pl.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0)
     z = []
     for _ in range(int(0.05 / h)):
         pl.measure(np.zeros(3))
@@ -105,7 +106,7 @@ def _chain_energy(pl: MujocoPlant) -> float:
     pc, ps, d = pl.pcfg, pl.pstate, pl.data
     n = int(pc[K.P_NSEG])
     t, r, k, e = (np.zeros(3 * n) for _ in range(4))
-    K._all_segments(pc, ps, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0, 1.0, t, r, k, e)
+    rope_sections._all_segments(pc, ps, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0, 1.0, t, r, k, e)
     energy = 0.5 * float(np.sum(k * e * e))
     for i in range(3):
         mass = pc[K.P_RHOA] * pc[K.P_LU0 + i] / n
@@ -209,7 +210,7 @@ def test_slack_segments_carry_nothing_and_no_warnings(capfd, damping):
         d.qpos[qx] = 2e-4 - 2.2e-3 * min(max((k - 1000) / 400, 0.0), 1.0)  # 5.5 cm/s back
         d.qvel[:] = 0.0
         y = pl.measure(np.zeros(3))
-        K._all_segments(pl.pcfg, pl.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0,
+        rope_sections._all_segments(pl.pcfg, pl.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0,
                         1.0, t, r, k_, e)
         slack_read += int(np.any(t[e <= 0.0] != 0.0))
         worst_push = min(worst_push, float(t.min()))

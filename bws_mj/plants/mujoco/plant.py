@@ -74,6 +74,7 @@ from bws_mj.plants.mujoco.kernels import (
     sense,
 )
 from bws_mj.plants.mujoco import kernels as K
+from bws_mj.plants.mujoco import rope_nodes
 from bws_mj.signals import PLANT_STATE, PULLEY_STATE, ROPE_TENSIONS
 from bws_mj.plants.mujoco.model import (
     LEG_ACTUATOR,
@@ -375,7 +376,7 @@ class MujocoPlant:
             mujoco.mj_comPos(m, d)
             mujoco.mj_tendon(m, d)
             mujoco.mj_fwdVelocity(m, d)
-            K.init_rope_nodes(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
+            rope_nodes.init_rope_nodes(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
                               float(zp0[1]))
         self._zp = np.asarray(zp0, float).copy()
         self._k = 0

@@ -1,0 +1,292 @@
+"""Returns the compiled steps of the rope's mass: nodes along each section that the physics
+step's ends drag, advanced by backward Euler with rope damping and semi-implicit Euler
+without it (mjcf/README.md, "Rope mass").
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from bws_mj.plants.mujoco.rope_sections import (
+    _ends,
+    _scratch,
+    _segment_geometry,
+    _segments,
+)
+from bws_mj.plants.mujoco.slots import (
+    MAX_SEG,
+    NODE_SLOTS,
+    P_BL,
+    P_GS0,
+    P_H,
+    P_KL,
+    P_LU0,
+    P_NSEG,
+    P_PULLEYS,
+    P_RHOA,
+    P_RSUB,
+    P_SLACK,
+    R_DIAG,
+    R_E,
+    R_K,
+    R_LO,
+    R_Q,
+    R_RHS,
+    R_TAUT,
+    R_UP,
+    R_W0,
+    R_W1,
+    S_ENDS,
+    S_ENDV,
+    S_NDUE,
+    S_NODE,
+    W_ENDS,
+    W_SEGT,
+    W_SPRING,
+)
+
+
+@numba.njit(cache=True)
+def init_rope_nodes(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
+    """Places each section's nodes (rope mass) evenly along its straight run, moving with it
+    in proportion (the static shape of a section without gravity along it), and records the
+    ends they were placed at."""
+    n = int(pcfg[P_NSEG])
+    if n < 2:
+        return
+    spans = np.empty(6)
+    feeds = np.empty(4)
+    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
+    for i in range(3):
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            f = j / n if i != 1 else 1.0 - j / n
+            pstate[base + j - 1] = f * spans[i]
+            pstate[base + NODE_SLOTS + j - 1] = f * spans[3 + i]
+    _store_ends(pstate, spans, feeds)
+    _store_rates(pstate, spans, feeds)
+    pstate[S_NDUE] = 0.0
+
+
+@numba.njit(cache=True)
+def _store_ends(pstate, spans, feeds):  # pragma: no cover
+    for i in range(3):
+        pstate[S_ENDS + i] = spans[i]
+    pstate[S_ENDS + 3] = feeds[0]
+    pstate[S_ENDS + 4] = feeds[1]
+
+
+@numba.njit(cache=True)
+def _store_rates(pstate, spans, feeds):  # pragma: no cover
+    for i in range(3):
+        pstate[S_ENDV + i] = spans[3 + i]
+    pstate[S_ENDV + 3] = feeds[2]
+    pstate[S_ENDV + 4] = feeds[3]
+
+
+@numba.njit(cache=True)
+def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cover
+    """Advances every rope node by one backward-Euler step of hr [s] with the ends and the
+    pulleys' feeds at their end-of-step positions and rates in spans, feeds (:func:`_ends`).
+
+    Along the rope (w = +-x', drum to harness) a segment s between points A and B carries
+    T_s = k_s (e_s + tau_d e_s'); at the step's end e_s = e_s0 + hr (w_B - w_A), with e_s0
+    its stretch with the ends there and the nodes where they start, and e_s' = w_B - w_A +
+    q_s (q_s: what the ends and the feeds give), so T_s = k_s (e_s0 + tau_d q_s) +
+    c_s (w_B - w_A), c_s = k_s (hr + tau_d), and node p of mass m_p
+    obeys m_p (w_p - w_p0) = hr (T_right - T_left + m_p g_p): one tridiagonal system along
+    the whole rope (the segments beside a massless pulley are one spring; with turning
+    pulleys the sections' chains are apart), solved by the Thomas algorithm. A slack rope's
+    segments carry nothing while e <= 0 or T < 0 at the step's end: the set of taut segments
+    is taken from the step's start and the step solved again while it changes (at most 4
+    times). Linearised with the stiffness of the step's start (fibre law, length-dependent
+    stiffness). ``work``: the scratch (its rows 0-9); pa, pb: each spring's nodes
+    (:func:`_spring_nodes`)."""
+    n = int(pcfg[P_NSEG])
+    m = 3 * n
+    nn = 3 * (n - 1)
+    tau_d = pcfg[P_BL] / pcfg[P_KL]
+    slack = pcfg[P_SLACK] != 0.0
+    joined = pcfg[P_PULLEYS] == 0.0
+    _segment_geometry(pcfg, pstate, spans, feeds, 0.0, work[R_Q], work[R_K], work[R_E])
+    if joined:  # a massless pulley: the segments beside it are one spring
+        for jn in range(2):
+            a = jn * n + n - 1
+            work[R_K, a] = 1.0 / (1.0 / work[R_K, a] + 1.0 / work[R_K, a + 1])
+            work[R_E, a] += work[R_E, a + 1]
+            work[R_Q, a] += work[R_Q, a + 1]
+            work[R_K, a + 1] = 0.0
+    # The nodes' speeds along the rope at the step's start, and the taut set there.
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            work[R_W0, i * (n - 1) + j - 1] = sig * pstate[base + NODE_SLOTS + j - 1]
+    for s in range(m):
+        if work[R_K, s] == 0.0:
+            work[R_TAUT, s] = 0.0
+            continue
+        rate = work[R_Q, s]
+        if int(pb[s]) >= 0:
+            rate += work[R_W0, int(pb[s])]
+        if int(pa[s]) >= 0:
+            rate -= work[R_W0, int(pa[s])]
+        taut = work[R_E, s] > 0.0 and work[R_E, s] + tau_d * rate > 0.0
+        work[R_TAUT, s] = 1.0 if not slack or taut else 0.0
+    for _it in range(5):
+        for i in range(3):
+            mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
+            gs = hr * (1.0 if i != 1 else -1.0) * pcfg[P_GS0 + i]
+            for j in range(1, n):
+                p = i * (n - 1) + j - 1
+                work[R_DIAG, p] = mass
+                work[R_UP, p] = 0.0
+                work[R_LO, p] = 0.0
+                work[R_RHS, p] = mass * (work[R_W0, p] + gs)
+        for s in range(m):
+            if work[R_TAUT, s] == 0.0:
+                continue
+            hc = hr * work[R_K, s] * (hr + tau_d)
+            ht0 = hr * work[R_K, s] * (work[R_E, s] + tau_d * work[R_Q, s])
+            ia = int(pa[s])
+            ib = int(pb[s])
+            if ia >= 0:
+                work[R_DIAG, ia] += hc
+                work[R_RHS, ia] += ht0
+                if ib >= 0:
+                    work[R_UP, ia] -= hc
+            if ib >= 0:
+                work[R_DIAG, ib] += hc
+                work[R_RHS, ib] -= ht0
+                if ia >= 0:
+                    work[R_LO, ib] -= hc
+        # Thomas algorithm (diagonally dominant: the masses are on the diagonal).
+        for p in range(1, nn):
+            f = work[R_LO, p] / work[R_DIAG, p - 1]
+            work[R_DIAG, p] -= f * work[R_UP, p - 1]
+            work[R_RHS, p] -= f * work[R_RHS, p - 1]
+        work[R_W1, nn - 1] = work[R_RHS, nn - 1] / work[R_DIAG, nn - 1]
+        for p in range(nn - 2, -1, -1):
+            work[R_W1, p] = (work[R_RHS, p] - work[R_UP, p] * work[R_W1, p + 1]) / work[R_DIAG, p]
+        if not slack:
+            break
+        same = True
+        for s in range(m):
+            if work[R_K, s] == 0.0:
+                continue
+            dw = 0.0
+            if int(pb[s]) >= 0:
+                dw += work[R_W1, int(pb[s])]
+            if int(pa[s]) >= 0:
+                dw -= work[R_W1, int(pa[s])]
+            e1 = work[R_E, s] + hr * dw
+            taut = 1.0 if e1 > 0.0 and e1 + tau_d * (work[R_Q, s] + dw) > 0.0 else 0.0
+            if taut != work[R_TAUT, s]:
+                work[R_TAUT, s] = taut
+                same = False
+        if same:
+            break
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            v = sig * work[R_W1, i * (n - 1) + j - 1]
+            pstate[base + NODE_SLOTS + j - 1] = v
+            pstate[base + j - 1] += hr * v
+
+
+@numba.njit(cache=True)
+def _nodes_step_explicit(pcfg, pstate, spans, feeds, hr, work):  # pragma: no cover
+    """Advances every rope node by one semi-implicit Euler step of hr [s] (as MuJoCo's:
+    v += hr f / m, then x += hr v) with the segments' tensions at the step's start, the ends
+    and feeds there (spans, feeds): symplectic, an undamped chain's energy oscillates without
+    drift; stable for w hr < 2, w = 2 n c / L_i the chain's highest mode."""
+    n = int(pcfg[P_NSEG])
+    st = work[W_SEGT]
+    _segments(pcfg, pstate, spans, feeds, 1.0, st, work[W_SEGT + 1], work[W_SEGT + 2],
+              work[W_SEGT + 3])
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
+        g = pcfg[P_GS0 + i]
+        base = S_NODE + i * (MAX_SEG - 1)
+        for j in range(1, n):
+            # Node j between segment j - 1 (drum side) and j (harness side).
+            f = sig * (st[i * n + j] - st[i * n + j - 1]) + mass * g
+            v = pstate[base + NODE_SLOTS + j - 1] + hr * f / mass
+            pstate[base + NODE_SLOTS + j - 1] = v
+            pstate[base + j - 1] += hr * v
+
+
+@numba.njit(cache=True)
+def _spring_nodes(pcfg, pa, pb):  # pragma: no cover - compiled
+    """Writes the nodes (their index along the rope) at each segment's drum end into pa and
+    at its harness end into pb (3 n each; -1: a section's end, a body or the frame); with
+    massless pulleys the segment before a pulley is the spring across it."""
+    n = int(pcfg[P_NSEG])
+    for i in range(3):
+        for j in range(n):
+            s = i * n + j
+            pa[s] = i * (n - 1) + j - 1 if j > 0 else -1
+            pb[s] = i * (n - 1) + j if j < n - 1 else -1
+    if pcfg[P_PULLEYS] == 0.0:
+        for jn in range(2):
+            pb[jn * n + n - 1] = (jn + 1) * (n - 1)  # the first node of the next section
+            pa[jn * n + n] = -1
+            pb[jn * n + n] = -1
+
+
+@numba.njit(cache=True)
+def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
+    """Advances the rope's nodes (rope mass) over the physics step the bodies have just made,
+    if they have (S_NDUE), in P_RSUB steps: backward Euler (:func:`_nodes_step`) with rope
+    damping, whose stiff decay (rate tau_d w^2) an explicit step would have to resolve,
+    semi-implicit Euler (:func:`_nodes_step_explicit`) without it, which keeps an undamped
+    rope's ringing (backward Euler would damp it by ~w h_r / 2 and could turn a growing
+    closed loop stable). The sections' moving ends and the pulleys' feeds go linearly from
+    where the nodes last saw them to where they are now, which is the path MuJoCo's step gave
+    them (x_j = x_{j-1} + h v_j). The bodies then get the tensions at the new state, as
+    explicit forces, for the next step (mjcf/README.md, "Rope mass")."""
+    if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
+        return
+    _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
+              _scratch(pcfg))
+
+
+@numba.njit(cache=True)
+def _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
+    """:func:`rope_nodes_catch_up` in the scratch ``work`` (:func:`_scratch`)."""
+    if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
+        return
+    nsub = int(pcfg[P_RSUB])
+    hr = pcfg[P_H] / nsub
+    spans1 = work[W_ENDS + 1, :6]
+    feeds1 = work[W_ENDS + 1, 6:10]
+    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans1, feeds1)
+    spans = work[W_ENDS, :6]
+    feeds = work[W_ENDS, 6:10]
+    inv_h = 1.0 / pcfg[P_H]
+    for i in range(3):
+        spans[3 + i] = (spans1[i] - pstate[S_ENDS + i]) * inv_h
+    feeds[2] = (feeds1[0] - pstate[S_ENDS + 3]) * inv_h
+    feeds[3] = (feeds1[1] - pstate[S_ENDS + 4]) * inv_h
+    implicit = pcfg[P_BL] > 0.0
+    pa = work[W_SPRING]
+    pb = work[W_SPRING + 1]
+    if implicit:
+        _spring_nodes(pcfg, pa, pb)
+    for q in range(nsub):
+        # Backward Euler takes the ends at the substep's end, the explicit step at its start.
+        tau = (q + 1) * hr if implicit else q * hr
+        for i in range(3):
+            spans[i] = pstate[S_ENDS + i] + spans[3 + i] * tau
+        feeds[0] = pstate[S_ENDS + 3] + feeds[2] * tau
+        feeds[1] = pstate[S_ENDS + 4] + feeds[3] * tau
+        if implicit:
+            _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb)
+        else:
+            _nodes_step_explicit(pcfg, pstate, spans, feeds, hr, work)
+    _store_ends(pstate, spans1, feeds1)
+    _store_rates(pstate, spans, feeds)
+    pstate[S_NDUE] = 0.0
