@@ -1,0 +1,53 @@
+"""numba's cache in a checkout: a function is compiled again when a callee in another file changed."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from bws_mj import numba_cache_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+CALLEE = "import numba\n\n\n@numba.njit(cache=True)\ndef f():\n    return {value}\n"
+CALLER = "import numba\n\nfrom pkg.callee import f\n\n\n@numba.njit(cache=True)\ndef g():\n    return f()\n"
+
+
+def _g(root: Path, cache: Path) -> str:
+    env = {**os.environ, "PYTHONPATH": str(root), "NUMBA_CACHE_DIR": str(cache)}
+    return subprocess.run([sys.executable, "-c", "from pkg.caller import g; print(g())"], env=env,
+                          cwd=root, capture_output=True, text=True, check=True, timeout=300).stdout.strip()
+
+
+def test_a_caller_is_compiled_again_when_its_callee_in_another_file_changes(tmp_path):
+    root = tmp_path / "checkout"
+    (root / ".git").mkdir(parents=True)
+    pkg = root / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "callee.py").write_text(CALLEE.format(value=1))
+    (pkg / "caller.py").write_text(CALLER)
+    fixed = tmp_path / "one-cache"  # numba's own behaviour: one folder whatever the sources
+    first = numba_cache_dir(root, ("pkg",))
+    assert _g(root, fixed) == "1" and _g(root, first) == "1"
+    (pkg / "callee.py").write_text(CALLEE.format(value=2))
+    # The reason: numba checks the caller's own file only, so its cached code is stale ...
+    assert _g(root, fixed) == "1"
+    # ... and the checkout's folder follows the content of every numba module.
+    second = numba_cache_dir(root, ("pkg",))
+    assert second != first and _g(root, second) == "2"
+    (pkg / "notes.py").write_text("x = 1\n")  # a module without numba does not count
+    assert numba_cache_dir(root, ("pkg",)) == second
+    assert numba_cache_dir(tmp_path / "no-checkout", ("pkg",)) is None
+
+
+def test_bws_mj_in_this_tree_uses_the_checkout_cache_unless_told_otherwise():
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"PYTHONPATH": str(ROOT)}
+    probe = "import bws_mj, os; print(os.environ.get('NUMBA_CACHE_DIR'))"
+    out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout.strip()
+    assert out == str(numba_cache_dir(ROOT))
+    told = subprocess.run([sys.executable, "-c", probe], env=env | {"NUMBA_CACHE_DIR": "/x"}, cwd=ROOT,
+                          capture_output=True, text=True, check=True).stdout.strip()
+    assert told == "/x"
