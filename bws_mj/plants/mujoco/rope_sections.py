@@ -293,18 +293,21 @@ def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # p
     slack = pcfg[P_SLACK] != 0.0
     for _sweep in range(4):
         moved = False
-        fresh = False
+        fresh = False  # the segments are evaluated at the current slips
         for j in range(2):
             lim = pcfg[P_CAPM + j]
             if lim <= 0.0:
                 continue
             # With rope mass the two pulleys' segments are apart (section 1 has n >= 2
-            # segments): a slip at one leaves the other's tensions as they were.
+            # segments): a slip at one leaves the other's tensions as they were. Without it
+            # section 1 is one segment, on both pulleys: a slip at one changes it.
             a = j * n + n - 1
             b = a + 1
             if n == 1:
-                _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 0.0,
-                              segt, segr, segk, sege)
+                if not fresh:
+                    _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 0.0,
+                                  spans, feeds, segt, segr, segk, sege)
+                    fresh = True
                 ta = segt[a]
                 tb = segt[b]
             else:
@@ -337,6 +340,8 @@ def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # p
             if d != 0.0:
                 pstate[S_SLIP + j] += d
                 moved = True
+                if n == 1:
+                    fresh = False
         if not moved:
             break
 
