@@ -170,7 +170,7 @@ def plant_forces(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc
     tension and highest mean tension (fibre law, permanent elongation).
     """
     if pcfg[P_SECT] != 0.0:
-        work = _scratch(pcfg)  # one scratch for the whole step
+        work = _scratch(pcfg, pstate)  # one scratch for the whole step
         _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work)
         if pcfg[P_CAPM] > 0.0 or pcfg[P_CAPF] > 0.0:
             _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work)

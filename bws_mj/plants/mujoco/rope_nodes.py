@@ -251,7 +251,7 @@ def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):
     if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
         return
     _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
-              _scratch(pcfg))
+              _scratch(pcfg, pstate))
 
 
 @numba.njit(cache=True)

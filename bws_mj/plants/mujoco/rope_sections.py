@@ -38,6 +38,7 @@ from bws_mj.plants.mujoco.slots import (
     S_SLIP,
     S_THIST,
     S_TMEAN,
+    S_WORK,
     W_ENDS,
     W_ROWS,
     W_SEGT,
@@ -73,9 +74,11 @@ def _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds):
 
 
 @numba.njit(cache=True)
-def _scratch(pcfg):  # pragma: no cover - compiled
-    """Returns the scratch of the compiled steps: W_ROWS rows of max(3 n, 10) (n = P_NSEG)."""
-    return np.empty((W_ROWS, max(3 * int(pcfg[P_NSEG]), 10)))
+def _scratch(pcfg, pstate):  # pragma: no cover - compiled
+    """Returns the scratch of the compiled steps: W_ROWS rows of max(3 n, 10) (n = P_NSEG),
+    a view of pstate's S_WORK (no allocation, and no reference counts in the callback)."""
+    cols = max(3 * int(pcfg[P_NSEG]), 10)
+    return pstate[S_WORK:S_WORK + W_ROWS * cols].reshape((W_ROWS, cols))
 
 
 @numba.njit(cache=True)
@@ -277,7 +280,7 @@ def capstan_slip(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pra
     moved from a to b [m]).
     """
     _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
-             _scratch(pcfg))
+             _scratch(pcfg, pstate))
 
 
 @numba.njit(cache=True)

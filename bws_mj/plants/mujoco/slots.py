@@ -95,11 +95,13 @@ PCFG_SIZE = PCFG.size
 #: Most segments per section (rope mass), and the node slots that needs in pstate.
 MAX_SEG = 16
 NODE_SLOTS = 3 * (MAX_SEG - 1)
-#: Rows of the compiled steps' scratch (:func:`_scratch`), allocated once a physics step:
+#: Rows of the compiled steps' scratch (:func:`_scratch`: the tail of pstate, S_WORK):
 #: 0-9 the node step's system (:func:`_nodes_step`), W_SPRING the springs' nodes (2),
 #: W_SEGT the segments' tension, rate, stiffness, stretch (4), W_ENDS / W_ENDS + 1 two sets
 #: of ends (runs at 0-5, feeds at 6-9).
 W_SPRING, W_SEGT, W_ENDS, W_ROWS = 10, 12, 16, 18
+#: ... and its columns at most (3 MAX_SEG segments, at least the 10 of W_ENDS' row).
+W_COLS = max(3 * MAX_SEG, 10)
 #: ... the node step's rows: each spring's stretch e_s0, end rate q_s, stiffness k_s; the
 #: tridiagonal system (diagonal, upper, lower, right side); the nodes' speeds along the rope
 #: at the start; 1 where a spring is taut; the speeds at the end.
@@ -142,6 +144,12 @@ PSTATE_SLOTS = (
     ("S_ENDV", "rope mass: the runs' rates [m/s] (3) and the pulleys' feed rates [m/s] (2) "
                "over the step the nodes were last advanced by (the ends' path)"),
     ("S_ENDV_1", ""), ("S_ENDV_2", ""), ("S_ENDV_3", ""), ("S_ENDV_4", ""),
+    # Not state: what a compiled step writes and reads within one call. In pstate because
+    # pstate reaches MuJoCo's control callback as a raw array, whose views numba does not
+    # count; the rows of a scratch allocated in the step cost two atomic counts each use
+    # (closed loop with every rope effect: 11 % of the run).
+    ("S_WORK", "scratch of the compiled steps (W_ROWS x W_COLS; not state)"),
+    *((f"S_WORK_{i}", "") for i in range(1, W_ROWS * W_COLS)),
 )
 PSTATE = Layout((tuple(name for name, _ in PSTATE_SLOTS),))
 PST_SIZE = PSTATE.size
@@ -150,7 +158,7 @@ PST_SIZE = PSTATE.size
     PSTATE.index(n) for n in ("S_K", "S_J", "S_Z0", "S_Z1", "S_ZD", "S_ZDD", "S_U", "S_DIV",
                               "S_KDIV", "S_K1", "S_HAVEPREV", "S_PREV", "S_ZP", "S_TMEAN",
                               "S_THIST", "S_SLIP", "S_NODE", "S_NODEV"))
-S_ENDS, S_NDUE, S_ENDV = (PSTATE.index(n) for n in ("S_ENDS", "S_NDUE", "S_ENDV"))
+S_ENDS, S_NDUE, S_ENDV, S_WORK = (PSTATE.index(n) for n in ("S_ENDS", "S_NDUE", "S_ENDV", "S_WORK"))
 assert S_NODEV - S_NODE == NODE_SLOTS
 
 __all__ = [
@@ -261,11 +269,13 @@ __all__ = [
     "S_THIST",
     "S_TMEAN",
     "S_U",
+    "S_WORK",
     "S_Z0",
     "S_Z1",
     "S_ZD",
     "S_ZDD",
     "S_ZP",
+    "W_COLS",
     "W_ENDS",
     "W_ROWS",
     "W_SEGT",
