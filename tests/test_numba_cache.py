@@ -1,4 +1,5 @@
-"""numba's cache in a checkout: a function is compiled again when a callee in another file changed."""
+"""numba's cache in a checkout: a function is compiled again when a callee in another file
+changed."""
 
 from __future__ import annotations
 
@@ -11,13 +12,15 @@ from bws_mj import numba_cache_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 CALLEE = "import numba\n\n\n@numba.njit(cache=True)\ndef f():\n    return {value}\n"
-CALLER = "import numba\n\nfrom pkg.callee import f\n\n\n@numba.njit(cache=True)\ndef g():\n    return f()\n"
+CALLER = ("import numba\n\nfrom pkg.callee import f\n\n\n@numba.njit(cache=True)\ndef g():\n"
+          "    return f()\n")
 
 
 def _g(root: Path, cache: Path) -> str:
     env = {**os.environ, "PYTHONPATH": str(root), "NUMBA_CACHE_DIR": str(cache)}
-    return subprocess.run([sys.executable, "-c", "from pkg.caller import g; print(g())"], env=env,
-                          cwd=root, capture_output=True, text=True, check=True, timeout=300).stdout.strip()
+    run = subprocess.run([sys.executable, "-c", "from pkg.caller import g; print(g())"], env=env,
+                         cwd=root, capture_output=True, text=True, check=True, timeout=300)
+    return run.stdout.strip()
 
 
 def test_a_caller_is_compiled_again_when_its_callee_in_another_file_changes(tmp_path):
@@ -43,11 +46,12 @@ def test_a_caller_is_compiled_again_when_its_callee_in_another_file_changes(tmp_
 
 
 def test_bws_mj_in_this_tree_uses_the_checkout_cache_unless_told_otherwise():
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"PYTHONPATH": str(ROOT)}
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(ROOT)
     probe = "import bws_mj, os; print(os.environ.get('NUMBA_CACHE_DIR'))"
     out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=ROOT, capture_output=True,
                          text=True, check=True).stdout.strip()
     assert out == str(numba_cache_dir(ROOT))
-    told = subprocess.run([sys.executable, "-c", probe], env=env | {"NUMBA_CACHE_DIR": "/x"}, cwd=ROOT,
-                          capture_output=True, text=True, check=True).stdout.strip()
+    told = subprocess.run([sys.executable, "-c", probe], env=env | {"NUMBA_CACHE_DIR": "/x"},
+                          cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
     assert told == "/x"

@@ -1,9 +1,9 @@
-"""Returns the named slots of the MuJoCo plant's two float arrays, ``pcfg`` (its configuration)
-and ``pstate`` (its state between steps), and the rows of the compiled steps' scratch.
+"""Returns the named slots of the MuJoCo plant's two float arrays, ``pcfg`` (its
+configuration) and ``pstate`` (its state between steps, and at its tail the compiled steps'
+scratch), and the rows of that scratch.
 
-The compiled steps (:mod:`~bws_mj.plants.mujoco.kernels`, :mod:`~bws_mj.plants.mujoco.rope_sections`,
-:mod:`~bws_mj.plants.mujoco.rope_nodes`) read them as compile-time constants;
-:mod:`~bws_mj.plants.mujoco.kernels` passes every name on.
+The compiled steps (``kernels``, ``rope_sections``, ``rope_nodes`` beside this module) read
+them as compile-time constants; ``kernels`` passes every name on.
 """
 
 from __future__ import annotations
@@ -158,7 +158,8 @@ PST_SIZE = PSTATE.size
     PSTATE.index(n) for n in ("S_K", "S_J", "S_Z0", "S_Z1", "S_ZD", "S_ZDD", "S_U", "S_DIV",
                               "S_KDIV", "S_K1", "S_HAVEPREV", "S_PREV", "S_ZP", "S_TMEAN",
                               "S_THIST", "S_SLIP", "S_NODE", "S_NODEV"))
-S_ENDS, S_NDUE, S_ENDV, S_WORK = (PSTATE.index(n) for n in ("S_ENDS", "S_NDUE", "S_ENDV", "S_WORK"))
+S_ENDS, S_NDUE, S_ENDV, S_WORK = (
+    PSTATE.index(n) for n in ("S_ENDS", "S_NDUE", "S_ENDV", "S_WORK"))
 assert S_NODEV - S_NODE == NODE_SLOTS
 
 __all__ = [
