@@ -455,21 +455,13 @@ class RunLogger:
         """
         t = rows[:, 0]
         kk = np.floor(t * self.viz_rate_hz + 1e-9).astype(np.int64)
-        if len(kk) and np.all(kk[1:] >= kk[:-1]):  # rows in time order: at once
-            # the first row of each instant from the next one on
-            first = np.ones(len(kk), dtype=bool)
-            first[1:] = kk[1:] > kk[:-1]
-            picked = np.flatnonzero(first & (kk >= self._viz_next)).tolist()
-            if picked:
-                self._viz_next = int(kk[picked[-1]]) + 1
-        else:
-            picked = []
-            for r in range(len(t)):
-                if kk[r] >= self._viz_next:
-                    self._viz_next = int(kk[r]) + 1
-                    picked.append(r)
+        # A row is picked where its instant is past every earlier row's and at least the
+        # next one due (the first row of each instant from the next one on, in any order).
+        floor = np.maximum.accumulate(np.concatenate([[self._viz_next - 1], kk]))[:-1]
+        picked = np.flatnonzero(kk > floor).tolist()
         if not picked:
             return {}
+        self._viz_next = int(kk[picked[-1]]) + 1
         sel = rows[picked]
         ns = [round(float(v) * 1e9) for v in sel[:, 0]]
         msgs = self.scene.instants(ns, sel[:, self._pose_idx], sel[:, self._rope_idx[0]],
