@@ -278,7 +278,7 @@ class MujocoPlant:
         """Fills the rope mass's slots: segments per section, mass per length, gravity along
         each section (from its fixed end), and the node steps per physics step.
 
-        With rope damping the nodes move by backward Euler (:func:`kernels._nodes_step`),
+        With rope damping the nodes move by backward Euler (:func:`rope_nodes._nodes_step`),
         stable at any step: P_RSUB steps of h / P_RSUB, at least 2 and none longer than
         NODE_STEP_S. Against the explicit scheme resolved in time (semi-implicit Euler with
         w h_r <= 1 and h_r tau_d w^2 <= 1, w = 2 n c / L_i the chain's highest mode: 35-137
@@ -376,8 +376,8 @@ class MujocoPlant:
             mujoco.mj_comPos(m, d)
             mujoco.mj_tendon(m, d)
             mujoco.mj_fwdVelocity(m, d)
-            rope_nodes.init_rope_nodes(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
-                              float(zp0[1]))
+            rope_nodes.init_rope_nodes(pc, self.pstate, d.qpos, d.qvel, d.ten_length,
+                                       d.ten_velocity, float(zp0[1]))
         self._zp = np.asarray(zp0, float).copy()
         self._k = 0
         self._measured = False

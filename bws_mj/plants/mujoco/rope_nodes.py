@@ -248,10 +248,7 @@ def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):
     where the nodes last saw them to where they are now, which is the path MuJoCo's step gave
     them (x_j = x_{j-1} + h v_j). The bodies then get the tensions at the new state, as
     explicit forces, for the next step (mjcf/README.md, "Rope mass")."""
-    if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
-        return
-    _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
-              _scratch(pcfg, pstate))
+    _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, _scratch(pcfg, pstate))
 
 
 @numba.njit(cache=True)
