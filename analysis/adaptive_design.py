@@ -76,9 +76,9 @@ class _Probe(Controller):
         super().__init__(inner.params, inner.period_s)
         self.name = f"probe({inner.name})"
         self.inner = inner
-        self.inner.cfg[kernel.C_G : kernel.C_G + 8] = 1.0
-        self.inner.cfg[kernel.C_LAW] = kernel.LAW_PAPER
-        self.inner.cfg[kernel.C_PROJ] = 0.0
+        self.inner.cfg["gamma"] = 1.0
+        self.inner.cfg["law"] = kernel.LAW_PAPER
+        self.inner.cfg["projection"] = 0.0
         self.rho = np.zeros((n, 8))
         self.k = 0
 
@@ -88,7 +88,7 @@ class _Probe(Controller):
         self.k = 0
 
     def step(self, t: float, meas: np.ndarray, ref: np.ndarray) -> float:
-        ahat = self.inner.state[kernel.S_AHAT : kernel.S_AHAT + 8]
+        ahat = self.inner.state["a_hat"][0]
         before = ahat.copy()
         u = self.inner.step(t, meas, ref)
         if self.k < len(self.rho):

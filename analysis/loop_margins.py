@@ -45,6 +45,7 @@ import scipy.optimize
 
 from bws_mj.params import DeviceParams, ParamSet
 from bws_mj.plants.lumped import state_space
+from bws_mj.record import flat
 from bws_mj.signals import MEASUREMENT
 
 N_MEAS = len(MEASUREMENT)
@@ -361,14 +362,15 @@ def linearise(ctrl: Any, state_slots: list[int] | None = None, *, prepare: Calla
               | None = None, eps: float = 1e-9) -> LinearController:
     """Returns the linear map of a controller's own step around rest (references zero).
 
-    ``ctrl`` offers ``state`` (its kernel's state array), ``reset()`` and
-    ``step(t, meas, ref)``; ``state_slots`` the entries of ``state`` that are dynamic (all
-    by default); ``prepare(ctrl)`` sets the rest of the state after ``reset`` (flags). Each
+    ``ctrl`` offers ``state`` (its kernel's state record, (1,)), ``reset()`` and
+    ``step(t, meas, ref)``; ``state_slots`` the slots of its float view
+    (:func:`bws_mj.record.flat`) that are dynamic (all by default); ``prepare(ctrl)`` sets
+    the rest of the state after ``reset`` (flags). Each
     column is one step of the kernel from a perturbed state or measurement: the very code a
     run executes. Central differences of size ``eps`` (exact for a linear step; a torque
     bound must not be reached).
     """
-    slots = list(range(len(ctrl.state))) if state_slots is None else list(state_slots)
+    slots = list(range(flat(ctrl.state).size)) if state_slots is None else list(state_slots)
     ns = len(slots)
     ref = np.zeros(3)
 
@@ -376,10 +378,11 @@ def linearise(ctrl: Any, state_slots: list[int] | None = None, *, prepare: Calla
         ctrl.reset()
         if prepare is not None:
             prepare(ctrl)
+        x = flat(ctrl.state)
         for j, s in enumerate(slots):
-            ctrl.state[s] = xs[j]
+            x[s] = xs[j]
         u = ctrl.step(0.0, y, ref)
-        return np.array([ctrl.state[s] for s in slots]), u
+        return np.array([x[s] for s in slots]), u
 
     Ac, Cc = np.zeros((ns, ns)), np.zeros((1, ns))
     Bc, Dc = np.zeros((ns, N_MEAS)), np.zeros((1, N_MEAS))
@@ -407,12 +410,14 @@ def paper_linear(params: ParamSet, controller: str, control_rate_hz: float) -> L
 
     c: Any = make_controller(controller, params, 1.0 / control_rate_hz)  # a paper-structure one
     if c.adaptive:  # adaptation off: the law at its initial estimates is linear
-        c.cfg[kernel.C_A : kernel.C_A + 8] = c.initial_estimates()
-        c.cfg[kernel.C_ADAPTIVE] = 0.0
-    slots = [kernel.S_THAD, kernel.S_THAD_DOT_PREV] + list(range(kernel.ST_SIZE, len(c.state)))
+        c.cfg["a"][0] = c.initial_estimates()
+        c.cfg["adaptive"] = 0.0
+    rec = kernel.STATE
+    slots = [*rec.slots("theta_ad"), *rec.slots("theta_ad_dot_prev"),
+             *range(rec.size, flat(c.state).size)]  # and the fields beyond the paper's
 
     def prepare(ctrl: Any) -> None:
-        ctrl.state[kernel.S_INIT] = 1.0
+        ctrl.state["initialised"] = 1.0
 
     return linearise(c, slots, prepare=prepare)
 

@@ -249,12 +249,13 @@ def _frozen_controller(controller: ControllerSpec, params: ParamSet, dt: float,
     of zero gain, which acts on nothing: the paper's map)."""
     ctrl = build_controller(controller, params, dt)
     if estimates is not None:
-        ctrl.cfg[kernel.C_ADAPTIVE] = 0.0  # freeze: use the given estimates as nominal
-        ctrl.cfg[kernel.C_A : kernel.C_A + 8] = estimates
+        ctrl.cfg["adaptive"] = 0.0  # freeze: use the given estimates as nominal
+        ctrl.cfg["a"][0] = estimates
     elif ctrl.adaptive:
-        ctrl.cfg[kernel.C_ADAPTIVE] = 0.0
-        ctrl.cfg[kernel.C_A : kernel.C_A + 8] = ctrl.initial_estimates()
-    extra = list(range(kernel.ST_SIZE, len(ctrl.state)))
+        ctrl.cfg["adaptive"] = 0.0
+        ctrl.cfg["a"][0] = ctrl.initial_estimates()
+    extra = [ctrl.state.dtype.names.index(n) for n in ctrl.state.dtype.names
+             if n not in kernel.STATE.names]  # the fields beyond the paper kernel's
     if getattr(ctrl, "lambda_i_per_s2", None) == 0.0:
         extra = []
     return ctrl, extra
@@ -263,19 +264,20 @@ def _frozen_controller(controller: ControllerSpec, params: ParamSet, dt: float,
 def _load_controller_state(ctrl: Any, extra: list[int], zc: np.ndarray) -> None:
     """Sets the controller's state of a sampled map from zc = [theta_ad, theta_ad' of the
     previous period, the extra entries]: the rest zero, initialised."""
-    ctrl.state[:] = 0.0
-    ctrl.state[kernel.S_THAD] = zc[0]
-    ctrl.state[kernel.S_THAD_DOT_PREV] = zc[1]
-    ctrl.state[kernel.S_INIT] = 1.0
+    st = ctrl.state[0]
+    ctrl.state[...] = 0
+    st["theta_ad"] = zc[0]
+    st["theta_ad_dot_prev"] = zc[1]
+    st["initialised"] = 1.0
     for j, k in enumerate(extra):
-        ctrl.state[k] = zc[2 + j]
+        st[k] = zc[2 + j]
 
 
 def _controller_state(ctrl: Any, extra: list[int]) -> np.ndarray:
     """Returns the controller's state of a sampled map, as :func:`_load_controller_state`
     takes it."""
-    return np.array([ctrl.state[kernel.S_THAD], ctrl.state[kernel.S_THAD_DOT_PREV],
-                     *(ctrl.state[k] for k in extra)])
+    st = ctrl.state[0]
+    return np.array([st["theta_ad"], st["theta_ad_dot_prev"], *(st[k] for k in extra)])
 
 
 def sampled_map(

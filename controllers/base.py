@@ -19,10 +19,12 @@ from bws_mj.signals import CONTROL_OUT, ESTIMATES
 class ControllerKernel(NamedTuple):
     """Returns a controller's compiled step: ``step(cfg, state, t, meas, ref, out) -> u``.
 
-    ``step`` is a numba function; ``args`` = (cfg, state), the two float arrays it reads and
-    updates (its configuration and its state). Compiled loops call it without any Python
-    per period; they take the two arrays out of ``args`` once per chunk, not per period
-    (reference counting on every period would cost more than the law's arithmetic).
+    ``step`` is a numba function; ``args`` = (cfg, state), the two records it reads and
+    updates (its configuration and its state: numpy structured arrays (1,) of the kernel
+    module's ``CONFIG`` and ``STATE`` :class:`bws_mj.record.Record`). Compiled loops call it
+    without any Python per period; they take the two arrays out of ``args`` once per chunk,
+    not per period (reference counting on every period would cost more than the law's
+    arithmetic).
     """
 
     step: Any
@@ -58,6 +60,12 @@ class Controller:
     def step(self, t: float, meas: np.ndarray, ref: np.ndarray) -> float:
         """Returns the motor torque [N m] for the control period at time t [s]."""
         raise NotImplementedError(f"{type(self).__name__}.step")
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns name -> the live array (or record array) holding part of the controller's
+        state between periods (not its configuration, not scratch): a snapshot copies each
+        and restores it in place. The base controller holds none."""
+        return {}
 
     def kernel(self) -> ControllerKernel | None:
         """Returns the compiled step that is exactly :meth:`step`, or None (Python only)."""

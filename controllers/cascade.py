@@ -63,14 +63,18 @@ class CascadeController(Controller):
             inertia=dev.rotor_inertia_kgm2,
             accel_pole=math.exp(-self.period_s / g.accel_filter_s),
         )
-        self.state = np.zeros(kc.ST_SIZE)
+        self.state = kc.STATE.new()
         self._estimates = dev.a_vector()
         self.reset()
 
     def reset(self) -> None:
         """Returns the controller to t = 0: integral, filters and notch at rest."""
         super().reset()
-        self.state[:] = 0.0
+        self.state[...] = 0
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns the live state: the record (1,) of the integral, the filters, the notch."""
+        return {"state": self.state}
 
     def kernel(self) -> ControllerKernel:
         """Returns the cascade kernel on this controller's arrays."""

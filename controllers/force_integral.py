@@ -11,7 +11,7 @@ import numpy as np
 
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet
-from controllers import kernel_force_integral
+from controllers import kernel, kernel_force_integral
 from controllers.base import ControllerKernel
 from controllers.paper import PaperController
 from controllers.registry import register
@@ -50,8 +50,13 @@ class ForceIntegralController(PaperController):
         self.lambda_i_per_s2 = float(lambda_i_per_s2)
         self.torque_limit_nm = umax
         super().__init__(params, period_s)
-        self.cfg = np.concatenate([self.cfg, [self.lambda_i_per_s2, umax]])
-        self.state = np.zeros(kernel_force_integral.ST_SIZE)
+        paper_cfg = self.cfg
+        self.cfg = kernel_force_integral.CONFIG.new()
+        for name in kernel.CONFIG.names:
+            self.cfg[name] = paper_cfg[name]
+        self.cfg["lambda_i"] = self.lambda_i_per_s2
+        self.cfg["u_max"] = umax
+        self.state = kernel_force_integral.STATE.new()
         self.reset()
 
     def initial_estimates(self) -> np.ndarray:

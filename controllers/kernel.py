@@ -2,13 +2,12 @@
 
 One numba function implements Eqs. (A1)-(A11) so that the same arithmetic runs from
 Python (:meth:`controllers.base.Controller.step`), inside the compiled lumped loop, and
-inside a MuJoCo control callback. Its inputs are plain float arrays:
+inside a MuJoCo control callback. Its inputs:
 
-``cfg`` (CFG_SIZE,): r, a[0:8] (nominal a of Eq. (33)), Lambda_a, Lambda_p, K_Da, K_Dp,
-    dt, gamma[0:8], adaptive flag, projection flag, a4 floor, adaptation law, box low[0:8],
-    box high[0:8], prior a_hat(0)[0:8], sigma, nu, dead zone (:func:`adapt`).
-``state`` (ST_SIZE,): theta_ad, theta_ad' of the previous step, initialised flag,
-    a_hat[0:8].
+``cfg`` (1,) of :data:`CONFIG` (the configuration: gains, nominal a, the adaptation law and
+    its settings; written by :func:`make_cfg`, read-only to the kernel).
+``state`` (1,) of :data:`STATE` (theta_ad, theta_ad' of the previous step, the initialised
+    flag, a_hat; the controller's whole state between periods).
 ``meas`` (7,): theta_a [rad], theta_a' [rad/s], theta_p [N], theta_p' [N/s],
     z [m], z' [m/s], z'' [m/s^2] (zeros where the variant does not know them).
 ``ref`` (3,): theta_pd [N], theta_pd' [N/s], theta_pd'' [N/s^2].
@@ -27,32 +26,51 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from bws_mj.record import Record, field
 from bws_mj.signals import CONTROL_OUT
 
-C_R = 0
-C_A = 1  # a[0:8] -> cfg[1:9]
-C_LA, C_LP, C_KDA, C_KDP, C_DT = 9, 10, 11, 12, 13
-C_G = 14  # gamma[0:8] -> cfg[14:22]
-C_ADAPTIVE, C_PROJ, C_A4MIN = 22, 23, 24
-C_LAW = 25  # index into bws_mj.params.ADAPTATION_LAWS
-C_LO = 26  # projection box low[0:8] -> cfg[26:34]
-C_HI = 34  # projection box high[0:8] -> cfg[34:42]
-C_A0 = 42  # a_hat(0)[0:8], the prior the leakage laws pull towards -> cfg[42:50]
-C_SIGMA, C_NU, C_DZ = 50, 51, 52
-CFG_SIZE = 53
-#: Codes of the adaptation laws (cfg[C_LAW]), in the order of bws_mj.params.ADAPTATION_LAWS.
+#: Codes of the adaptation laws (CONFIG ``law``), in the order of bws_mj.params.ADAPTATION_LAWS.
 LAW_PAPER, LAW_PROJECTION, LAW_SIGMA, LAW_EMOD, LAW_DEADZONE = 0, 1, 2, 3, 4
+_A = "the units of a_i, Eq. (33)"
 
-S_THAD, S_THAD_DOT_PREV, S_INIT = 0, 1, 2
-S_AHAT = 3  # a_hat[0:8] -> state[3:11]
-ST_SIZE = 11
+#: The configuration of :func:`control_step` (:func:`make_cfg` writes it).
+CONFIG_FIELDS = (
+    field("r", "m/rad", "pulley radius r (device.r_m_per_rad)"),
+    field("a", _A, "nominal parameters a of Eq. (33) (the model-based law's)", 8),
+    field("lambda_a", "1/s", "Lambda_a of (A3), gains.lambda_a"),
+    field("lambda_p", "1/s", "Lambda_p of (A4), gains.lambda_p"),
+    field("k_da", "N m s/rad", "K_Da of (A6), gains.k_da"),
+    field("k_dp", "s", "K_Dp of (A7), gains.k_dp"),
+    field("dt", "s", "control period T"),
+    field("gamma", "units of a_i^2 per (rho_i s)", "adaptation gains Gamma of (A11)", 8),
+    field("adaptive", "flag", "1: a_hat from (A11) in place of the nominal a"),
+    field("projection", "flag", "1: a_hat_4 kept >= a4_min"),
+    field("a4_min", "N s/m", "floor of a_hat_4 (A9 divides by it)"),
+    field("law", "code", "adaptation law, LAW_* (bws_mj.params.ADAPTATION_LAWS)"),
+    field("box_lo", _A, "projection box low (law projection)", 8),
+    field("box_hi", _A, "projection box high (law projection)", 8),
+    field("prior", _A, "a_hat(0), the prior the leakage laws pull towards", 8),
+    field("sigma", "1/s", "sigma-modification leakage (law sigma)"),
+    field("nu", "s/N", "e-modification gain (law e-mod)"),
+    field("dead_zone", "N", "no adaptation while |e_p| < dead_zone (law dead-zone)"),
+)
+CONFIG = Record("paper controller configuration", CONFIG_FIELDS)
+#: The state of :func:`control_step` between periods.
+STATE_FIELDS = (
+    field("theta_ad", "rad", "motor-angle reference theta_ad (forward Euler of theta_ad')"),
+    field("theta_ad_dot_prev", "rad/s", "theta_ad' of the previous period (for theta_ad'')"),
+    field("initialised", "flag", "1 after the first period"),
+    field("a_hat", _A, "estimates a_hat of (A11) (the adaptive law's)", 8),
+)
+STATE = Record("paper controller state", STATE_FIELDS)
 
 OUT_LABELS = CONTROL_OUT  # the names of out's slots, in bws_mj.signals
 OUT_SIZE = len(OUT_LABELS)
 
 
 @numba.njit(cache=True)
-def increments(g, dt, r, s_a, s_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz, ddz):  # pragma: no cover - compiled
+def increments(g, dt, r, s_a, s_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz,
+               ddz):  # pragma: no cover - compiled
     """Returns the 8 forward-Euler steps dt gamma_i rho_i of (A11) as a tuple, where rho is
     the regressor of (A8)/(A10) times the composite errors s_a, s_p (with g = 1, dt = 1:
     rho). The products are taken in the order the published law was first coded (bit for
@@ -70,127 +88,83 @@ def increments(g, dt, r, s_a, s_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz, 
     )
 
 
-@numba.njit(cache=True)
-def adapt(cfg, state, r, dt, s_a, s_p, e_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz, ddz):  # pragma: no cover - compiled
-    """Advances a_hat one period by the adaptation law cfg[C_LAW] (forward Euler).
+@numba.njit(inline="always")  # inlined: typed for the record of each caller (no subtyping)
+def adapt(c, s, r, dt, s_a, s_p, e_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz,
+          ddz):  # pragma: no cover - compiled
+    """Advances s.a_hat one period by the adaptation law c.law (forward Euler); ``c``, ``s``:
+    records of :data:`CONFIG` and :data:`STATE` (or of a record with their fields).
 
     paper: a_hat' = Gamma rho, (A11) exactly. projection: the same step, then each a_hat_i
     clipped into its box [lo_i, hi_i] (for a diagonal Gamma the Gamma^-1-weighted projection
     onto a box is this clip). sigma: a_hat' = Gamma rho - sigma (a_hat - a_hat(0)).
     e-mod: a_hat' = Gamma rho - nu |s_p| (a_hat - a_hat(0)). dead-zone: no step while
-    |e_p| < d0. The floor a_hat_4 >= a4_min (cfg[C_PROJ]) applies to every law.
+    |e_p| < d0. The floor a_hat_4 >= a4_min (c.projection) applies to every law.
     """
-    law = int(cfg[C_LAW])
-    if law == LAW_DEADZONE and abs(e_p) < cfg[C_DZ]:
+    law = int(c.law)
+    if law == LAW_DEADZONE and abs(e_p) < c.dead_zone:
         return
-    inc = increments(cfg[C_G : C_G + 8], dt, r, s_a, s_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p,
-                     z, dz, ddz)
+    inc = increments(c.gamma, dt, r, s_a, s_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz, ddz)
+    ah = s.a_hat
     if law == LAW_PAPER or law == LAW_DEADZONE:  # straight-line: the published law's cost
-        state[S_AHAT] += inc[0]
-        state[S_AHAT + 1] += inc[1]
-        state[S_AHAT + 2] += inc[2]
-        state[S_AHAT + 3] += inc[3]
-        state[S_AHAT + 4] += inc[4]
-        state[S_AHAT + 5] += inc[5]
-        state[S_AHAT + 6] += inc[6]
-        state[S_AHAT + 7] += inc[7]
-        if cfg[C_PROJ] != 0.0 and state[S_AHAT + 3] < cfg[C_A4MIN]:
-            state[S_AHAT + 3] = cfg[C_A4MIN]
+        ah[0] += inc[0]
+        ah[1] += inc[1]
+        ah[2] += inc[2]
+        ah[3] += inc[3]
+        ah[4] += inc[4]
+        ah[5] += inc[5]
+        ah[6] += inc[6]
+        ah[7] += inc[7]
+        if c.projection != 0.0 and ah[3] < c.a4_min:
+            ah[3] = c.a4_min
         return
     leak = 0.0
     if law == LAW_SIGMA:
-        leak = cfg[C_SIGMA]
+        leak = c.sigma
     elif law == LAW_EMOD:
-        leak = cfg[C_NU] * abs(s_p)
+        leak = c.nu * abs(s_p)
     for i in range(8):
         step = inc[i]
         if leak != 0.0:
-            step -= dt * leak * (state[S_AHAT + i] - cfg[C_A0 + i])
-        state[S_AHAT + i] += step
+            step -= dt * leak * (ah[i] - c.prior[i])
+        ah[i] += step
         if law == LAW_PROJECTION:
-            state[S_AHAT + i] = min(max(state[S_AHAT + i], cfg[C_LO + i]), cfg[C_HI + i])
-    if cfg[C_PROJ] != 0.0 and state[S_AHAT + 3] < cfg[C_A4MIN]:
-        state[S_AHAT + 3] = cfg[C_A4MIN]
+            ah[i] = min(max(ah[i], c.box_lo[i]), c.box_hi[i])
+    if c.projection != 0.0 and ah[3] < c.a4_min:
+        ah[3] = c.a4_min
 
 
-@numba.njit(cache=True)
-def control_step(cfg, state, t, meas, ref, out):  # pragma: no cover - compiled
-    """Computes the motor torque of Eqs. (A1)-(A10), updates state, writes out.
-
-    t [s] is the time of the period (the controller-kernel signature; the paper's law is
-    time-invariant and does not read it). Model-based (cfg[C_ADAPTIVE] == 0) uses the nominal a; adaptive uses a_hat and
-    integrates (A11) (with a_hat_4 clipped at the floor when projection is on).
-    """
-    r = cfg[C_R]
-    la = cfg[C_LA]
-    lp = cfg[C_LP]
-    kda = cfg[C_KDA]
-    kdp = cfg[C_KDP]
-    dt = cfg[C_DT]
-    adaptive = cfg[C_ADAPTIVE] != 0.0
-    if adaptive:
-        a1, a2, a3, a4 = state[S_AHAT], state[S_AHAT + 1], state[S_AHAT + 2], state[S_AHAT + 3]
-        a5, a6, a7, a8 = state[S_AHAT + 4], state[S_AHAT + 5], state[S_AHAT + 6], state[S_AHAT + 7]
-    else:
-        a1, a2, a3, a4 = cfg[C_A], cfg[C_A + 1], cfg[C_A + 2], cfg[C_A + 3]
-        a5, a6, a7, a8 = cfg[C_A + 4], cfg[C_A + 5], cfg[C_A + 6], cfg[C_A + 7]
-
-    th_a = meas[0]
-    dth_a = meas[1]
-    th_p = meas[2]
-    dth_p = meas[3]
-    z = meas[4]
-    dz = meas[5]
-    ddz = meas[6]
-
-    # Passive part: (A2), (A4) with v_p = theta_pd' + Lambda_p e_p (docs/paper_notes.md: A4 misprint).
-    e_p = ref[0] - th_p
-    de_p = ref[1] - dth_p
-    s_p = de_p + lp * e_p
-    dv_p = ref[2] + lp * de_p
-
-    # Set velocity of the active part: (A7) / (A9).
-    dth_ad = (
-        0.5 * a2 * dv_p
-        + 0.5 * a5 * dth_p
-        - a6 * r * th_a
-        + (0.5 * a7 + 2.0) * th_p
-        + 0.5 * a8 * ddz
-        + 0.5 * a4 * dz
-        + 0.5 * a6 * z
+@numba.njit(inline="always")
+def _set_velocity(a, r, kdp, dv_p, th_a, th_p, dth_p, z, dz, ddz, s_p):  # pragma: no cover
+    """Returns theta_ad' of (A7) / (A9) for the parameters a (8,)."""
+    return (
+        0.5 * a[1] * dv_p
+        + 0.5 * a[4] * dth_p
+        - a[5] * r * th_a
+        + (0.5 * a[6] + 2.0) * th_p
+        + 0.5 * a[7] * ddz
+        + 0.5 * a[3] * dz
+        + 0.5 * a[5] * z
         + kdp * s_p
-    ) / (a4 * r)
+    ) / (a[3] * r)
 
-    if state[S_INIT] == 0.0:
-        state[S_THAD_DOT_PREV] = dth_ad
-        state[S_INIT] = 1.0
-    ddth_ad = (dth_ad - state[S_THAD_DOT_PREV]) / dt
-    th_ad = state[S_THAD]
 
-    # Active part: (A1), (A3) with v_a = theta_ad' + Lambda_a e_a.
-    e_a = th_ad - th_a
-    de_a = dth_ad - dth_a
-    s_a = de_a + la * e_a
-    dv_a = ddth_ad + la * de_a
-
-    # (A6) PD and (A8)/(A10) compensation.
-    u_pd = kda * s_a
-    u_comp = (
-        a1 * dv_a
-        + a3 * dth_a
-        + a4 * r * (r * dth_a - 0.5 * dz)
-        - 0.5 * a5 * r * dth_p
-        + a6 * r * (r * th_a - 0.5 * z)
-        - 0.5 * a7 * r * th_p
+@numba.njit(inline="always")
+def _compensation(a, r, dv_a, th_a, dth_a, th_p, dth_p, z, dz):  # pragma: no cover - compiled
+    """Returns the compensation u_comp of (A8)/(A10) for the parameters a (8,)."""
+    return (
+        a[0] * dv_a
+        + a[2] * dth_a
+        + a[3] * r * (r * dth_a - 0.5 * dz)
+        - 0.5 * a[4] * r * dth_p
+        + a[5] * r * (r * th_a - 0.5 * z)
+        - 0.5 * a[6] * r * th_p
     )
-    u = u_pd + u_comp
 
-    if adaptive:
-        adapt(cfg, state, r, dt, s_a, s_p, e_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz, ddz)
 
-    state[S_THAD] = th_ad + dt * dth_ad
-    state[S_THAD_DOT_PREV] = dth_ad
-
+@numba.njit(inline="always")
+def _write_out(out, u, u_pd, u_comp, s_a, s_p, e_a, e_p, th_ad, dth_ad,
+               ddth_ad):  # pragma: no cover - compiled
+    """Writes the parts of one period into ``out`` (OUT_LABELS)."""
     out[0] = u
     out[1] = u_pd
     out[2] = u_comp
@@ -201,7 +175,63 @@ def control_step(cfg, state, t, meas, ref, out):  # pragma: no cover - compiled
     out[7] = th_ad
     out[8] = dth_ad
     out[9] = ddth_ad
+
+
+@numba.njit(inline="always")  # inlined: typed for the record of each caller (no subtyping)
+def paper_law(c, s, meas, ref, out):  # pragma: no cover - compiled
+    """Computes the motor torque of Eqs. (A1)-(A10) on the records ``c`` (configuration) and
+    ``s`` (state, updated), writes out. Model-based (c.adaptive == 0) uses the nominal a;
+    adaptive uses a_hat and integrates (A11) (a_hat_4 clipped at the floor when projection
+    is on)."""
+    r = c.r
+    dt = c.dt
+    adaptive = c.adaptive != 0.0
+    a = s.a_hat if adaptive else c.a
+    th_a, dth_a, th_p, dth_p = meas[0], meas[1], meas[2], meas[3]
+    z, dz, ddz = meas[4], meas[5], meas[6]
+
+    # Passive part: (A2), (A4) with v_p = theta_pd' + Lambda_p e_p
+    # (docs/paper_notes.md: A4 misprint).
+    e_p = ref[0] - th_p
+    de_p = ref[1] - dth_p
+    s_p = de_p + c.lambda_p * e_p
+    dv_p = ref[2] + c.lambda_p * de_p
+
+    # Set velocity of the active part: (A7) / (A9).
+    dth_ad = _set_velocity(a, r, c.k_dp, dv_p, th_a, th_p, dth_p, z, dz, ddz, s_p)
+    if s.initialised == 0.0:
+        s.theta_ad_dot_prev = dth_ad
+        s.initialised = 1.0
+    ddth_ad = (dth_ad - s.theta_ad_dot_prev) / dt
+    th_ad = s.theta_ad
+
+    # Active part: (A1), (A3) with v_a = theta_ad' + Lambda_a e_a.
+    e_a = th_ad - th_a
+    de_a = dth_ad - dth_a
+    s_a = de_a + c.lambda_a * e_a
+    dv_a = ddth_ad + c.lambda_a * de_a
+
+    # (A6) PD and (A8)/(A10) compensation.
+    u_pd = c.k_da * s_a
+    u_comp = _compensation(a, r, dv_a, th_a, dth_a, th_p, dth_p, z, dz)
+    u = u_pd + u_comp
+
+    if adaptive:
+        adapt(c, s, r, dt, s_a, s_p, e_p, dv_a, dv_p, th_a, dth_a, th_p, dth_p, z, dz, ddz)
+
+    s.theta_ad = th_ad + dt * dth_ad
+    s.theta_ad_dot_prev = dth_ad
+    _write_out(out, u, u_pd, u_comp, s_a, s_p, e_a, e_p, th_ad, dth_ad, ddth_ad)
     return u
+
+
+@numba.njit(cache=True)
+def control_step(cfg, state, t, meas, ref, out):  # pragma: no cover - compiled
+    """Computes the motor torque of Eqs. (A1)-(A10) (:func:`paper_law`) on ``cfg[0]`` and
+    ``state[0]`` (arrays (1,) of :data:`CONFIG` and :data:`STATE`), updates the state,
+    writes out. t [s] is the time of the period (the controller-kernel signature; the
+    paper's law is time-invariant and does not read it)."""
+    return paper_law(cfg[0], state[0], meas, ref, out)
 
 
 #: The controller-kernel name of the paper's law (:class:`controllers.base.ControllerKernel`).
@@ -228,20 +258,22 @@ def make_cfg(
     nu: float = 0.0,
     dead_zone: float = 0.0,
 ) -> np.ndarray:
-    """Returns the packed configuration array of :func:`control_step` (``box`` (low, high)
-    and ``prior`` a_hat(0), shape (8,) each, for the robust laws of :func:`adapt`)."""
-    cfg = np.zeros(CFG_SIZE)
-    cfg[C_R] = r
-    cfg[C_A : C_A + 8] = a
-    cfg[C_LA], cfg[C_LP], cfg[C_KDA], cfg[C_KDP], cfg[C_DT] = lambda_a, lambda_p, k_da, k_dp, dt
-    cfg[C_G : C_G + 8] = gamma
-    cfg[C_ADAPTIVE] = 1.0 if adaptive else 0.0
-    cfg[C_PROJ] = 1.0 if projection else 0.0
-    cfg[C_A4MIN] = a4_min
-    cfg[C_LAW] = law
+    """Returns the configuration record (1,) of :data:`CONFIG` for :func:`control_step`
+    (``box`` (low, high) and ``prior`` a_hat(0), shape (8,) each, for the robust laws of
+    :func:`adapt`)."""
+    cfg = CONFIG.new()
+    c = cfg[0]
+    c["r"] = r
+    c["a"] = a
+    c["lambda_a"], c["lambda_p"], c["k_da"], c["k_dp"], c["dt"] = lambda_a, lambda_p, k_da, k_dp, dt
+    c["gamma"] = gamma
+    c["adaptive"] = 1.0 if adaptive else 0.0
+    c["projection"] = 1.0 if projection else 0.0
+    c["a4_min"] = a4_min
+    c["law"] = law
     lo, hi = box if box is not None else (np.full(8, -np.inf), np.full(8, np.inf))
-    cfg[C_LO : C_LO + 8] = lo
-    cfg[C_HI : C_HI + 8] = hi
-    cfg[C_A0 : C_A0 + 8] = a if prior is None else prior
-    cfg[C_SIGMA], cfg[C_NU], cfg[C_DZ] = sigma, nu, dead_zone
+    c["box_lo"] = lo
+    c["box_hi"] = hi
+    c["prior"] = a if prior is None else prior
+    c["sigma"], c["nu"], c["dead_zone"] = sigma, nu, dead_zone
     return cfg

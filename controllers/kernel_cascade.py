@@ -25,10 +25,10 @@ z[k-1] is taken as z[k] (no speed from a start) and the notch starts at rest at 
 Anti-windup (u_max > 0): u is clipped at +-u_max and, while it is, the integral advances
 only where e_F drives u back inside (conditional integration).
 
-Arrays: ``cfg`` of CFG_SIZE by the C_* indices, ``state`` of ST_SIZE by the S_* indices;
-``meas``, ``ref`` and ``out`` as in :mod:`controllers.kernel`. ``out``: [0] u, [1] u_fb,
-[2] u_ff, [3] w_ref - theta_a' (rad/s), [6] e_F, [8] w_ref; the rest 0 (the cascade has
-no s_p, e_a, motor-angle or acceleration reference; its integral is ``state[S_I]``).
+Records: ``cfg`` (1,) of :data:`CONFIG`, ``state`` (1,) of :data:`STATE`; ``meas``, ``ref``
+and ``out`` as in :mod:`controllers.kernel`. ``out``: [0] u, [1] u_fb, [2] u_ff,
+[3] w_ref - theta_a' (rad/s), [6] e_F, [8] w_ref; the rest 0 (the cascade has no s_p, e_a,
+motor-angle or acceleration reference; its integral is the state's ``integral``).
 """
 
 from __future__ import annotations
@@ -36,58 +36,85 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-C_DT, C_KV, C_KP, C_KI, C_INV_KF, C_INV_2R, C_2R, C_AF = range(8)
-C_B0, C_B1, C_B2, C_A1, C_A2, C_UMAX, C_INERTIA, C_AA = range(8, 16)
-CFG_SIZE = 16
-S_I, S_ZPREV, S_VF, S_N1, S_N2, S_INIT, S_ACC = range(7)
-ST_SIZE = 7
+from bws_mj.record import Record, field
+
+#: The cascade's configuration (:func:`make_cfg` writes it).
+CONFIG = Record("cascade controller configuration", (
+    field("dt", "s", "control period T"),
+    field("kv", "N m s/rad", "K_v, the velocity loop's gain"),
+    field("kp", "rad/(N s)", "K_p, the force loop's proportional gain"),
+    field("ki", "rad/(N s^2)", "K_i, the force loop's integral gain"),
+    field("inv_kf", "rad/N", "1 / k_F, the motor angle per newton of rope force"),
+    field("inv_2r", "rad/m", "1 / (2 r)"),
+    field("two_r", "m/rad", "2 r, the static torque per newton of set force"),
+    field("filter_pole", "-", "a = exp(-T / tau), the z' filter's pole"),
+    field("notch_b", "-", "the notch's numerator b0, b1, b2", 3),
+    field("notch_a", "-", "the notch's denominator a1, a2 (a0 = 1)", 2),
+    field("u_max", "N m", "torque bound with conditional integration (0: none)"),
+    field("inertia", "kg m^2", "I_Z, the rotor inertia of the torque feedforward"),
+    field("accel_pole", "-", "b = exp(-T / tau_a), the z'' filter's pole"),
+))
+#: The cascade's state between periods.
+STATE = Record("cascade controller state", (
+    field("integral", "N s", "I, the integral of the force error e_F"),
+    field("z_prev", "m", "z of the previous period"),
+    field("z_dot", "m/s", "z'_hat, the filtered difference of z"),
+    field("notch_mem", "N", "the notch biquad's two memories (transposed direct form II)", 2),
+    field("initialised", "flag", "1 after the first period"),
+    field("z_ddot", "m/s^2", "z''_hat, the filtered difference of z'_hat"),
+))
 
 
 def make_cfg(*, dt: float, kv: float, kp: float, ki: float, k_f: float, r: float,
              filter_pole: float, notch: tuple[float, float, float, float, float],
              umax: float, inertia: float, accel_pole: float) -> np.ndarray:
-    """Returns the kernel's configuration array (CFG_SIZE,)."""
-    cfg = np.zeros(CFG_SIZE)
-    cfg[C_DT], cfg[C_KV], cfg[C_KP], cfg[C_KI] = dt, kv, kp, ki
-    cfg[C_INV_KF], cfg[C_INV_2R], cfg[C_2R] = 1.0 / k_f, 1.0 / (2.0 * r), 2.0 * r
-    cfg[C_AF] = filter_pole
-    cfg[C_B0 : C_A2 + 1] = notch
-    cfg[C_UMAX] = umax
-    cfg[C_INERTIA] = inertia
-    cfg[C_AA] = accel_pole
+    """Returns the kernel's configuration record (1,) of :data:`CONFIG`."""
+    cfg = CONFIG.new()
+    c = cfg[0]
+    c["dt"], c["kv"], c["kp"], c["ki"] = dt, kv, kp, ki
+    c["inv_kf"], c["inv_2r"], c["two_r"] = 1.0 / k_f, 1.0 / (2.0 * r), 2.0 * r
+    c["filter_pole"] = filter_pole
+    c["notch_b"] = notch[:3]
+    c["notch_a"] = notch[3:]
+    c["u_max"] = umax
+    c["inertia"] = inertia
+    c["accel_pole"] = accel_pole
     return cfg
 
 
 @numba.njit(cache=True)
 def cascade_step(cfg, state, t, meas, ref, out):  # pragma: no cover - compiled
     """Computes the motor torque [N m] of the cascade and advances its state."""
-    dt = cfg[C_DT]
+    c = cfg[0]
+    s = state[0]
+    dt = c.dt
     f = meas[2]
     z = meas[4]
-    b0 = cfg[C_B0]
-    if state[S_INIT] == 0.0:  # start at rest at the first samples
-        state[S_ZPREV] = z
-        state[S_N1] = (1.0 - b0) * f
-        state[S_N2] = (cfg[C_B2] - cfg[C_A2]) * f
-        state[S_INIT] = 1.0
-    f_n = b0 * f + state[S_N1]
-    state[S_N1] = cfg[C_B1] * f - cfg[C_A1] * f_n + state[S_N2]
-    state[S_N2] = cfg[C_B2] * f - cfg[C_A2] * f_n
+    nb, na, mem = c.notch_b, c.notch_a, s.notch_mem
+    b0 = nb[0]
+    if s.initialised == 0.0:  # start at rest at the first samples
+        s.z_prev = z
+        mem[0] = (1.0 - b0) * f
+        mem[1] = (nb[2] - na[1]) * f
+        s.initialised = 1.0
+    f_n = b0 * f + mem[0]
+    mem[0] = nb[1] * f - na[0] * f_n + mem[1]
+    mem[1] = nb[2] * f - na[1] * f_n
     e = ref[0] - f_n
-    a = cfg[C_AF]
-    vf = a * state[S_VF] + (1.0 - a) * (z - state[S_ZPREV]) / dt
-    aa = cfg[C_AA]
-    acc = aa * state[S_ACC] + (1.0 - aa) * (vf - state[S_VF]) / dt
-    state[S_ZPREV] = z
-    state[S_VF] = vf
-    state[S_ACC] = acc
-    w_ff = cfg[C_INV_KF] * ref[1] + cfg[C_INV_2R] * vf
-    integral = cfg[C_KI] * state[S_I]
-    w_ref = cfg[C_KP] * e + integral + w_ff
-    u_fb = cfg[C_KV] * (w_ref - meas[1])
-    u_ff = cfg[C_2R] * ref[0] + cfg[C_INERTIA] * (cfg[C_INV_KF] * ref[2] + cfg[C_INV_2R] * acc)
+    a = c.filter_pole
+    vf = a * s.z_dot + (1.0 - a) * (z - s.z_prev) / dt
+    aa = c.accel_pole
+    acc = aa * s.z_ddot + (1.0 - aa) * (vf - s.z_dot) / dt
+    s.z_prev = z
+    s.z_dot = vf
+    s.z_ddot = acc
+    w_ff = c.inv_kf * ref[1] + c.inv_2r * vf
+    integral = c.ki * s.integral
+    w_ref = c.kp * e + integral + w_ff
+    u_fb = c.kv * (w_ref - meas[1])
+    u_ff = c.two_r * ref[0] + c.inertia * (c.inv_kf * ref[2] + c.inv_2r * acc)
     u = u_fb + u_ff
-    umax = cfg[C_UMAX]
+    umax = c.u_max
     integrate = True
     if umax > 0.0 and abs(u) > umax:
         if u > 0.0:
@@ -97,7 +124,7 @@ def cascade_step(cfg, state, t, meas, ref, out):  # pragma: no cover - compiled
             integrate = e > 0.0
             u = -umax
     if integrate:
-        state[S_I] += dt * e
+        s.integral += dt * e
     out[0] = u
     out[1] = u_fb
     out[2] = u_ff

@@ -20,10 +20,12 @@ neither theta_ad nor the force integral is advanced (conditional-integration
 anti-windup). Without it a clipped servo lets theta_ad run away from theta_a during the
 300 N start and the loop never recovers (MuJoCo plant, torque-limit effect).
 
-Arrays: ``cfg`` is :func:`controllers.kernel.make_cfg`'s array followed by Lambda_i
-[1/s^2] at index CFG_LI and u_max [N m] at CFG_UMAX (0: no bound); ``state`` is the paper kernel's state followed by the integral
-I [N s] at index S_IEP; ``meas``, ``ref`` and ``out`` as in :mod:`controllers.kernel`
-(``out[6]`` is the true force error e_p, not the shifted one).
+Records: ``cfg`` (1,) of :data:`CONFIG`, the paper kernel's configuration fields
+(:data:`controllers.kernel.CONFIG`) and ``lambda_i`` [1/s^2], ``u_max`` [N m] (0: no bound);
+``state`` (1,) of :data:`STATE`, the paper kernel's state fields and ``force_integral``
+I [N s]; ``meas``, ``ref`` and ``out`` as in :mod:`controllers.kernel` (``out[6]`` is the
+true force error e_p, not the shifted one). The paper's law runs on these records by field
+name (:func:`controllers.kernel.paper_law`).
 """
 
 from __future__ import annotations
@@ -31,13 +33,18 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from bws_mj.record import Record, field
 from controllers import kernel
 
-CFG_LI = kernel.CFG_SIZE
-CFG_UMAX = kernel.CFG_SIZE + 1
-CFG_SIZE = kernel.CFG_SIZE + 2
-S_IEP = kernel.ST_SIZE
-ST_SIZE = kernel.ST_SIZE + 1
+#: The force-integral law's configuration: the paper kernel's, then its own fields.
+CONFIG = Record("force-integral controller configuration", kernel.CONFIG_FIELDS + (
+    field("lambda_i", "1/s^2", "integral gain Lambda_i of the force error"),
+    field("u_max", "N m", "torque bound with conditional integration (0: none)"),
+))
+#: The force-integral law's state: the paper kernel's, then the integral.
+STATE = Record("force-integral controller state", kernel.STATE_FIELDS + (
+    field("force_integral", "N s", "I, the integral of the force error e_p"),
+))
 
 
 @numba.njit(cache=True)
@@ -48,30 +55,32 @@ def control_step_fi(cfg, state, t, meas, ref, out):  # pragma: no cover - compil
     with the torque bound active (|u| > u_max) u is clipped and theta_ad and I hold (and
     so do the estimates of the adaptive variant: no adaptation on a torque not applied).
     """
-    li = cfg[CFG_LI]
-    lp = cfg[kernel.C_LP]
-    dt = cfg[kernel.C_DT]
-    integral = state[S_IEP]
-    th_ad = state[kernel.S_THAD]
+    c = cfg[0]
+    s = state[0]
+    li = c.lambda_i
+    lp = c.lambda_p
+    dt = c.dt
+    integral = s.force_integral
+    th_ad = s.theta_ad
     e_p = ref[0] - meas[2]
     shifted = np.empty(3)
     shifted[0] = ref[0] + (li / lp) * integral
     shifted[1] = ref[1]
     shifted[2] = ref[2] + li * e_p
-    adaptive = cfg[kernel.C_ADAPTIVE] != 0.0
+    adaptive = c.adaptive != 0.0
     if adaptive:  # kept, so that the estimates too hold while the torque is clipped
-        a_hat = state[kernel.S_AHAT : kernel.S_AHAT + 8].copy()
-    u = kernel.control_step(cfg, state, t, meas, shifted, out)
+        a_hat = s.a_hat.copy()
+    u = kernel.paper_law(c, s, meas, shifted, out)
     out[6] = e_p
-    umax = cfg[CFG_UMAX]
+    umax = c.u_max
     if umax > 0.0 and abs(u) > umax:
         u = umax if u > 0.0 else -umax
         out[0] = u
-        state[kernel.S_THAD] = th_ad
+        s.theta_ad = th_ad
         if adaptive:
-            state[kernel.S_AHAT : kernel.S_AHAT + 8] = a_hat
+            s.a_hat[:] = a_hat
         return u
-    state[S_IEP] = integral + dt * e_p
+    s.force_integral = integral + dt * e_p
     return u
 
 

@@ -185,17 +185,19 @@ def design(params: ParamSet, period_s: float) -> LqgDesign:
 
 def make_cfg(d: LqgDesign, kl: float, umax: float) -> np.ndarray:
     """Returns the kernel's cfg array of design ``d`` (:mod:`controllers.kernel_lqg`)."""
-    cfg = np.zeros(KL.CFG_SIZE)
-    cfg[KL.C_N], cfg[KL.C_DT], cfg[KL.C_UMAX], cfg[KL.C_KL] = d.delay_periods, d.period_s, umax, kl
-    cfg[KL.C_PHI : KL.C_PHI + 16] = d.Phi.ravel()
-    cfg[KL.C_GAM : KL.C_GAM + 4] = d.Gam
-    cfg[KL.C_PW : KL.C_PW + 12] = d.Pw.ravel()
-    cfg[KL.C_SD : KL.C_SD + 9] = d.Sd.ravel()
-    cfg[KL.C_LW : KL.C_LW + 3] = d.Lw
-    cfg[KL.C_LX : KL.C_LX + 12] = d.Lx.ravel()
-    cfg[KL.C_KX : KL.C_KX + 4 + d.delay_periods] = d.Kx
-    cfg[KL.C_KQ] = d.Kq
-    cfg[KL.C_GV : KL.C_GV + 6] = d.Gv
+    cfg = KL.CONFIG.new()
+    c = cfg[0]
+    c["delay_periods"], c["dt"], c["u_max"], c["k_l"] = d.delay_periods, d.period_s, umax, kl
+    c["phi"] = d.Phi
+    c["gam"] = d.Gam
+    c["pw"] = d.Pw
+    c["sd"] = d.Sd
+    c["lw"] = d.Lw
+    c["lx"] = d.Lx
+    c["kx"] = d.Kx[:4]
+    c["kd"][: d.delay_periods] = d.Kx[4:]
+    c["kq"] = d.Kq
+    c["gv"] = d.Gv
     return cfg
 
 
@@ -221,20 +223,26 @@ class LqgController(Controller):
         self.design = design(params, self.period_s)
         self.torque_limit_nm = umax
         self.cfg = make_cfg(self.design, params.device.rope_stiffness_n_per_m, umax)
-        self.state = np.zeros(KL.ST_SIZE)
+        self.state = KL.STATE.new()
         self._a = params.device.a_vector()
         self.reset()
 
     def reset(self) -> None:
         """Returns the controller to t = 0: every estimate, the delay line and q at 0."""
         super().reset()
-        self.state[:] = 0.0
+        self.state[...] = 0
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns the live state: the record (1,) of x_pred, the delay line, q, w_pred."""
+        return {"state": self.state}
 
     def dynamic_slots(self) -> list[int]:
-        """Returns the entries of ``state`` that the design's delay uses (for linearising)."""
+        """Returns the slots of ``flat(state)`` (:func:`bws_mj.record.flat`) that the design
+        uses (for linearising): x_pred, the delay line's first N, q, w_pred."""
         n = self.design.delay_periods
-        return [*range(KL.S_X, KL.S_X + 4), *range(KL.S_D, KL.S_D + n), KL.S_Q,
-                *range(KL.S_W, KL.S_W + 3)]
+        rec = KL.STATE
+        return [*rec.slots("x_pred"), *rec.slots("delay")[:n], *rec.slots("q"),
+                *rec.slots("w_pred")]
 
     def kernel(self) -> ControllerKernel:
         """Returns the LQG kernel on this controller's arrays."""

@@ -12,8 +12,9 @@ from controllers.base import Controller, ControllerKernel
 class PaperController(Controller):
     """Returns a controller of the paper's structure, stepping :func:`kernel.control_step`.
 
-    The arrays ``cfg`` and ``state`` are what compiled loops pass to the kernel
-    (:meth:`kernel`); subclasses choose the adaptive flag and the initial estimates.
+    The records ``cfg`` (:data:`kernel.CONFIG`) and ``state`` (:data:`kernel.STATE`), arrays
+    (1,), are what compiled loops pass to the kernel (:meth:`kernel`); subclasses choose the
+    adaptive flag and the initial estimates.
     """
 
     def __init__(self, params: ParamSet, period_s: float):
@@ -38,7 +39,7 @@ class PaperController(Controller):
             nu=ad.e_mod_s_per_n,
             dead_zone=ad.dead_zone_n,
         )
-        self.state = np.zeros(kernel.ST_SIZE)
+        self.state = kernel.STATE.new()
         self.reset()
 
     def initial_estimates(self) -> np.ndarray:
@@ -48,8 +49,12 @@ class PaperController(Controller):
     def reset(self) -> None:
         """Returns the controller to t = 0: theta_ad = 0 and a_hat = a_hat(0)."""
         super().reset()
-        self.state[:] = 0.0
-        self.state[kernel.S_AHAT : kernel.S_AHAT + 8] = self.initial_estimates()
+        self.state[...] = 0
+        self.state["a_hat"][0] = self.initial_estimates()
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns the live state: the record (1,) of theta_ad, theta_ad', the flag, a_hat."""
+        return {"state": self.state}
 
     def kernel(self) -> ControllerKernel:
         """Returns the paper kernel on this controller's arrays."""
@@ -69,22 +74,23 @@ class PaperController(Controller):
         if not self.adaptive:
             return None
         lo, hi = np.full(8, -np.inf), np.full(8, np.inf)
-        if int(self.cfg[kernel.C_LAW]) == kernel.LAW_PROJECTION:
-            lo = self.cfg[kernel.C_LO : kernel.C_LO + 8].copy()
-            hi = self.cfg[kernel.C_HI : kernel.C_HI + 8].copy()
-        if self.cfg[kernel.C_PROJ] != 0.0:
-            lo[3] = max(lo[3], self.cfg[kernel.C_A4MIN])
+        c = self.cfg[0]
+        if int(c["law"]) == kernel.LAW_PROJECTION:
+            lo = c["box_lo"].copy()
+            hi = c["box_hi"].copy()
+        if c["projection"] != 0.0:
+            lo[3] = max(lo[3], c["a4_min"])
         if not (np.isfinite(lo).any() or np.isfinite(hi).any()):
             return None
         return lo, hi
 
     def estimate_view(self) -> np.ndarray:
         """Returns the live a_hat (8,) in the kernel state (a(0) for the model-based law)."""
-        return self.state[kernel.S_AHAT : kernel.S_AHAT + 8]
+        return self.state["a_hat"][0]
 
     @property
     def estimates(self) -> np.ndarray:
         """Returns the current a_hat (8,) (the nominal a for the model-based controller)."""
         if self.adaptive:
-            return self.state[kernel.S_AHAT : kernel.S_AHAT + 8].copy()
-        return self.cfg[kernel.C_A : kernel.C_A + 8].copy()
+            return self.state["a_hat"][0].copy()
+        return self.cfg["a"][0].copy()

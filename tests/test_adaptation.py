@@ -50,7 +50,7 @@ def test_each_law_steps_as_its_formula(law, extra):
     dt = 1e-4
     c = AdaptiveController(p, dt)
     a0 = c.estimates
-    c.state[3:11] *= 1.3  # away from a_hat(0), so that the leakage has something to pull
+    c.state["a_hat"] *= 1.3  # away from a_hat(0), so that the leakage has something to pull
     before = c.estimates
     c.step(0.0, MEAS, REF)
     g = p.adaptation.gamma()

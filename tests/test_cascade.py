@@ -50,7 +50,7 @@ def test_linear_model_is_the_kernel(gs, rate):
     p = cd.with_gains(gs, gains)
     ctl = CascadeController(p, 1.0 / rate)
     Ac, Bc, Cc, Dc = cd.cascade_linear(p, gains, rate)
-    b = ctl.cfg[kc.C_B0 : kc.C_A2 + 1]
+    b = np.concatenate([ctl.cfg["notch_b"][0], ctl.cfg["notch_a"][0]])
     rng = np.random.default_rng(7)
     f_d = 300.0
     ref = np.array([f_d, 0.0, 0.0])
@@ -104,7 +104,8 @@ def test_notch_gain_is_depth_over_width_at_its_centre_and_one_at_dc():
     assert gain(0.0) == pytest.approx(1.0, rel=1e-12)
     assert gain(w) == pytest.approx(0.1 / 2.0, rel=1e-9)  # the prewarp keeps the centre
     ctl = CascadeController(ParamSet(), T)
-    np.testing.assert_array_equal(ctl.cfg[kc.C_B0 : kc.C_A2 + 1], (b0, b1, b2, a1, a2))
+    np.testing.assert_array_equal(np.concatenate([ctl.cfg["notch_b"][0], ctl.cfg["notch_a"][0]]),
+                                  (b0, b1, b2, a1, a2))
 
 
 def test_a_resonance_above_nyquist_is_refused():
@@ -230,10 +231,10 @@ def test_anti_windup_holds_the_integral_while_clipped():
     ref = np.array([300.0, 0.0, 0.0])  # a 300 N step: u far above 0.5 N m
     for k in range(50):
         assert ctl.step(k * 1e-3, meas, ref) == 0.5
-    assert ctl.state[kc.S_I] == 0.0  # e > 0 pushes u further up: no integration
+    assert ctl.state["integral"][0] == 0.0  # e > 0 pushes u further up: no integration
     meas[2] = 300.5  # now e < 0 and u back inside the bound: it integrates again
     u = [ctl.step(0.05 + k * 1e-3, meas, ref) for k in range(300)]
-    assert abs(u[-1]) < 0.5 and ctl.state[kc.S_I] < 0.0
+    assert abs(u[-1]) < 0.5 and ctl.state["integral"][0] < 0.0
     free = CascadeController(p, 1e-3, torque_limit_nm=0.0)
     assert free.step(0.0, np.zeros(7), ref) > 0.5
 

@@ -32,7 +32,7 @@ def test_first_step_values_by_hand(params):
     assert out["torque_comp_Nm"] == pytest.approx(u_comp, rel=1e-12)
     assert u == pytest.approx(3.6 * dth_ad + u_comp)
     # theta_ad integrates by forward Euler.
-    assert c.state[kernel.S_THAD] == pytest.approx(2e-6 * dth_ad)
+    assert c.state["theta_ad"][0] == pytest.approx(2e-6 * dth_ad)
 
 
 def test_every_term_of_A7_A8_by_hand():
@@ -41,9 +41,9 @@ def test_every_term_of_A7_A8_by_hand():
     c = make_controller("model-based", p, dt)
     meas = np.array([2.0, 3.0, 250.0, 40.0, 0.01, 0.02, 0.3])
     ref = np.array([300.0, 5.0, 0.7])
-    c.state[kernel.S_THAD] = 2.5
-    c.state[kernel.S_THAD_DOT_PREV] = 10.0
-    c.state[kernel.S_INIT] = 1.0
+    c.state["theta_ad"][0] = 2.5
+    c.state["theta_ad_dot_prev"][0] = 10.0
+    c.state["initialised"][0] = 1.0
     u = c.step(0.0, meas, ref)
     a1, a2, a3, a4, a5, a6, a7, a8 = p.device.a_vector()
     th_a, dth_a, th_p, dth_p, z, dz, ddz = meas
@@ -75,8 +75,8 @@ def test_adaptation_law_A11_one_step_by_hand():
     np.testing.assert_allclose(a0, 0.5 * p.device.a_vector())
     meas = np.array([1.0, 2.0, 280.0, 30.0, 0.005, -0.03, 0.2])
     ref = np.array([300.0, 0.0, 0.0])
-    c.state[kernel.S_INIT] = 1.0
-    c.state[kernel.S_THAD_DOT_PREV] = 0.0
+    c.state["initialised"][0] = 1.0
+    c.state["theta_ad_dot_prev"][0] = 0.0
     c.step(0.0, meas, ref)
     out = dict(zip(kernel.OUT_LABELS, c.out))
     s_a, s_p = out["s_a_rad_per_s"], out["s_p_N_per_s"]
@@ -100,7 +100,7 @@ def test_adaptation_law_A11_one_step_by_hand():
 def test_adaptive_with_true_estimates_and_no_adaptation_equals_model_based():
     p = ParamSet().replace({"adaptation": {"initial_estimate_ratio": 1.0}})
     mb, ad = ModelBasedController(p, 1e-5), AdaptiveController(p, 1e-5)
-    ad.cfg[kernel.C_G : kernel.C_G + 8] = 0.0  # no adaptation (a gamma of 0 is refused in files)
+    ad.cfg["gamma"][0] = 0.0  # no adaptation (a gamma of 0 is refused in files)
     rng = np.random.default_rng(1)
     for _ in range(5):
         meas, ref = rng.normal(size=7), np.array([300.0, 1.0, 0.1])
@@ -110,14 +110,14 @@ def test_adaptive_with_true_estimates_and_no_adaptation_equals_model_based():
 def test_projection_keeps_a4_above_floor():
     p = ParamSet().replace({"adaptation": {"projection": True, "a4_min_ns_per_m": 149.9, "gamma_4": 1e6}})
     c = AdaptiveController(p, 1e-5)
-    c.state[kernel.S_INIT] = 1.0
+    c.state["initialised"][0] = 1.0
     for _ in range(10):
         # w (r s_a - s_p) < 0 and r phi' - z'/2 > 0 drive a_hat_4 down.
         c.step(0.0, np.array([0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0]), np.array([300.0, 0.0, 0.0]))
     assert c.estimates[3] >= 149.9
     q = ParamSet().replace({"adaptation": {"gamma_4": 1e6}})
     c2 = AdaptiveController(q, 1e-5)
-    c2.state[kernel.S_INIT] = 1.0
+    c2.state["initialised"][0] = 1.0
     for _ in range(10):
         c2.step(0.0, np.array([0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0]), np.array([300.0, 0.0, 0.0]))
     assert c2.estimates[3] < 149.9  # without projection it falls: the test above can fail

@@ -12,7 +12,7 @@ from analysis.drive_sim import simulate_drive
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet
 from bws_mj.scenarios import Scenario
-from controllers import kernel_lqg as KL, make_controller
+from controllers import make_controller
 from controllers.lqg import LqgController, design
 
 RATE = 1000.0
@@ -72,11 +72,11 @@ def test_anti_windup_holds_the_integral_while_clipped():
     meas, ref = np.zeros(7), np.array([300.0, 0.0, 0.0])
     u = c.step(0.0, meas, ref)
     assert u == 1.0  # a 300 N error asks for more than 1 N m
-    q0 = c.state[KL.S_Q]
+    q0 = c.state["q"][0]
     for k in range(1, 50):
         assert c.step(k / RATE, meas, ref) == 1.0
-    assert c.state[KL.S_Q] == q0  # no wind-up while the clip holds
-    assert c.state[KL.S_D] == 1.0  # the observer's delay line holds the torque applied
+    assert c.state["q"][0] == q0  # no wind-up while the clip holds
+    assert c.state["delay"][0, 0] == 1.0  # the observer's delay line holds the torque applied
 
 
 def test_the_compiled_lumped_loop_runs_the_same_kernel():

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bws_mj.record import flat
 from controllers import kernel, kernel_force_integral as kfi
 
 LAWS = ("paper", "projection", "sigma", "e-mod", "dead-zone")
@@ -26,21 +27,21 @@ def _draw(rng, *, law=kernel.LAW_PAPER, adaptive=False, projection=False, a4_min
         prior=rng.uniform(0.5, 2.0, 8), sigma=rng.uniform(0.5, 2), nu=rng.uniform(0.5, 2),
         dead_zone=rng.uniform(0.5, 2),
     )
-    state = np.zeros(kernel.ST_SIZE)
-    state[kernel.S_THAD] = rng.normal()
-    state[kernel.S_THAD_DOT_PREV] = rng.normal()
-    state[kernel.S_INIT] = 1.0
-    state[kernel.S_AHAT : kernel.S_AHAT + 8] = rng.uniform(0.5, 2.0, 8)
+    state = kernel.STATE.new()
+    state["theta_ad"][0] = rng.normal()
+    state["theta_ad_dot_prev"][0] = rng.normal()
+    state["initialised"][0] = 1.0
+    state["a_hat"][0] = rng.uniform(0.5, 2.0, 8)
     return cfg, state, rng.normal(size=7), rng.normal(size=3)
 
 
 def reference_step(cfg, state, meas, ref):
     """Returns (u, out, state after) of (A1)-(A11), written from the equations."""
-    r, lam_a, lam_p = cfg[kernel.C_R], cfg[kernel.C_LA], cfg[kernel.C_LP]
-    kda, kdp, dt = cfg[kernel.C_KDA], cfg[kernel.C_KDP], cfg[kernel.C_DT]
-    adaptive = cfg[kernel.C_ADAPTIVE] != 0
-    a = (state[kernel.S_AHAT : kernel.S_AHAT + 8] if adaptive
-         else cfg[kernel.C_A : kernel.C_A + 8]).copy()
+    r, lam_a, lam_p = cfg["r"][0], cfg["lambda_a"][0], cfg["lambda_p"][0]
+    kda, kdp, dt = cfg["k_da"][0], cfg["k_dp"][0], cfg["dt"][0]
+    adaptive = cfg["adaptive"][0] != 0
+    a = (state["a_hat"][0] if adaptive
+         else cfg["a"][0]).copy()
     th_a, dth_a, th_p, dth_p, z, dz, ddz = meas
     e_p = ref[0] - th_p  # (A2)
     de_p = ref[1] - dth_p
@@ -49,10 +50,10 @@ def reference_step(cfg, state, meas, ref):
     # (A7)/(A9): the velocity set point of the active part.
     dth_ad = (a[1] / 2 * dv_p + a[4] / 2 * dth_p - a[5] * r * th_a + (a[6] / 2 + 2) * th_p
               + a[7] / 2 * ddz + a[3] / 2 * dz + a[5] / 2 * z + kdp * s_p) / (a[3] * r)
-    first = state[kernel.S_INIT] == 0
-    prev = dth_ad if first else state[kernel.S_THAD_DOT_PREV]
+    first = state["initialised"][0] == 0
+    prev = dth_ad if first else state["theta_ad_dot_prev"][0]
     ddth_ad = (dth_ad - prev) / dt
-    th_ad = state[kernel.S_THAD]
+    th_ad = state["theta_ad"][0]
     e_a = th_ad - th_a  # (A1)
     de_a = dth_ad - dth_a
     s_a = de_a + lam_a * e_a
@@ -65,26 +66,26 @@ def reference_step(cfg, state, meas, ref):
         w = r * s_a - s_p
         rho = np.array([dv_a * s_a, dv_p / 2 * s_p, dth_a * s_a, w * (r * dth_a - dz / 2),
                         -w * dth_p / 2, w * (r * th_a - z / 2), -w * th_p / 2, ddz / 2 * s_p])
-        g = cfg[kernel.C_G : kernel.C_G + 8]
-        a0 = cfg[kernel.C_A0 : kernel.C_A0 + 8]
-        law = int(cfg[kernel.C_LAW])
+        g = cfg["gamma"][0]
+        a0 = cfg["prior"][0]
+        law = int(cfg["law"][0])
         step = dt * g * rho
         if law == kernel.LAW_SIGMA:
-            step = step - dt * cfg[kernel.C_SIGMA] * (a - a0)
+            step = step - dt * cfg["sigma"][0] * (a - a0)
         elif law == kernel.LAW_EMOD:
-            step = step - dt * cfg[kernel.C_NU] * abs(s_p) * (a - a0)
+            step = step - dt * cfg["nu"][0] * abs(s_p) * (a - a0)
         new = a + step
-        if law == kernel.LAW_DEADZONE and abs(e_p) < cfg[kernel.C_DZ]:
+        if law == kernel.LAW_DEADZONE and abs(e_p) < cfg["dead_zone"][0]:
             new = a.copy()
         if law == kernel.LAW_PROJECTION:
-            lo, hi = cfg[kernel.C_LO : kernel.C_LO + 8], cfg[kernel.C_HI : kernel.C_HI + 8]
+            lo, hi = cfg["box_lo"][0], cfg["box_hi"][0]
             new = np.clip(new, lo, hi)
-        if cfg[kernel.C_PROJ] != 0 and new[3] < cfg[kernel.C_A4MIN]:
-            new[3] = cfg[kernel.C_A4MIN]
-        after[kernel.S_AHAT : kernel.S_AHAT + 8] = new
-    after[kernel.S_THAD] = th_ad + dt * dth_ad
-    after[kernel.S_THAD_DOT_PREV] = dth_ad
-    after[kernel.S_INIT] = 1.0
+        if cfg["projection"][0] != 0 and new[3] < cfg["a4_min"][0]:
+            new[3] = cfg["a4_min"][0]
+        after["a_hat"][0] = new
+    after["theta_ad"][0] = th_ad + dt * dth_ad
+    after["theta_ad_dot_prev"][0] = dth_ad
+    after["initialised"][0] = 1.0
     out = np.array([u_pd + u_comp, u_pd, u_comp, s_a, s_p, e_a, e_p, th_ad, dth_ad, ddth_ad])
     return u_pd + u_comp, out, after
 
@@ -105,7 +106,7 @@ def test_control_step_is_A1_to_A10_term_by_term(seed, adaptive):
     u_ref, out_ref, st_ref = reference_step(cfg, state, meas, ref)
     np.testing.assert_allclose(out, out_ref, rtol=1e-12, atol=1e-12)
     assert u == pytest.approx(u_ref, rel=1e-12)
-    np.testing.assert_allclose(st, st_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(flat(st), flat(st_ref), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("i", range(7))
@@ -129,28 +130,28 @@ def test_the_a5_term_has_the_sign_of_A8():
     (A8) subtracts a5 r theta_p' / 2 from the compensation."""
     rng = np.random.default_rng(3)
     cfg, state, _, _ = _draw(rng)
-    r, a4, a5 = cfg[kernel.C_R], cfg[kernel.C_A + 3], cfg[kernel.C_A + 4]
-    state[kernel.S_THAD] = 0.0
+    r, a4, a5 = cfg["r"][0], cfg["a"][0, 3], cfg["a"][0, 4]
+    state["theta_ad"][0] = 0.0
     meas = np.array([0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0])
     ref = np.array([0.0, 2.0, 0.0])  # e_p' = 0: s_p = 0, v_p' = 0
     _, out, _ = _kernel(cfg, state, meas, ref)
     assert out[8] == pytest.approx(a5 * 2.0 / (2 * a4 * r), rel=1e-12)
-    a1, lam_a, dt = cfg[kernel.C_A], cfg[kernel.C_LA], cfg[kernel.C_DT]
+    a1, lam_a, dt = cfg["a"][0, 0], cfg["lambda_a"][0], cfg["dt"][0]
     dth_ad = out[8]
-    dv_a = (dth_ad - state[kernel.S_THAD_DOT_PREV]) / dt + lam_a * dth_ad
+    dv_a = (dth_ad - state["theta_ad_dot_prev"][0]) / dt + lam_a * dth_ad
     assert out[2] == pytest.approx(a1 * dv_a - 0.5 * a5 * r * 2.0, rel=1e-12)
 
 
 def test_first_step_takes_no_acceleration_and_starts_the_flag():
     rng = np.random.default_rng(5)
     cfg, state, meas, ref = _draw(rng)
-    state[kernel.S_INIT] = 0.0
-    state[kernel.S_THAD_DOT_PREV] = 123.0
+    state["initialised"][0] = 0.0
+    state["theta_ad_dot_prev"][0] = 123.0
     _, out, st = _kernel(cfg, state, meas, ref)
-    assert out[9] == 0.0 and st[kernel.S_INIT] == 1.0
+    assert out[9] == 0.0 and st["initialised"][0] == 1.0
     _, out_ref, st_ref = reference_step(cfg, state, meas, ref)
     np.testing.assert_allclose(out, out_ref, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(st, st_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(flat(st), flat(st_ref), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("law", LAWS)
@@ -160,38 +161,38 @@ def test_every_adaptation_law_one_step(law, seed):
     code = LAWS.index(law)
     cfg, state, meas, ref = _draw(rng, law=code, adaptive=True)
     if law == "dead-zone" and seed == 0:
-        ref[0] = meas[2] + 0.5 * cfg[kernel.C_DZ]  # |e_p| inside the dead zone: no step
+        ref[0] = meas[2] + 0.5 * cfg["dead_zone"][0]  # |e_p| inside the dead zone: no step
     if law == "dead-zone" and seed == 1:
-        ref[0] = meas[2] + 1.5 * cfg[kernel.C_DZ]  # outside: the paper's step
+        ref[0] = meas[2] + 1.5 * cfg["dead_zone"][0]  # outside: the paper's step
     _, _, st = _kernel(cfg, state, meas, ref)
     _, _, st_ref = reference_step(cfg, state, meas, ref)
-    moved = st_ref[kernel.S_AHAT : kernel.S_AHAT + 8] - state[kernel.S_AHAT : kernel.S_AHAT + 8]
+    moved = st_ref["a_hat"][0] - state["a_hat"][0]
     if not (law == "dead-zone" and seed == 0):
         assert np.all(np.abs(moved) > 1e-6)  # every estimate moves: each rate is visible
-    np.testing.assert_allclose(st, st_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(flat(st), flat(st_ref), rtol=1e-12, atol=1e-12)
 
 
 def test_projection_law_clips_into_the_box_and_the_floor_holds_a4():
     rng = np.random.default_rng(7)
     cfg, state, meas, ref = _draw(rng, law=kernel.LAW_PROJECTION, adaptive=True)
-    cfg[kernel.C_G : kernel.C_G + 8] = 50.0  # steps far beyond the box
+    cfg["gamma"][0] = 50.0  # steps far beyond the box
     _, _, st = _kernel(cfg, state, meas, ref)
-    ahat = st[kernel.S_AHAT : kernel.S_AHAT + 8]
-    lo, hi = cfg[kernel.C_LO : kernel.C_LO + 8], cfg[kernel.C_HI : kernel.C_HI + 8]
+    ahat = st["a_hat"][0]
+    lo, hi = cfg["box_lo"][0], cfg["box_hi"][0]
     assert np.all((ahat == lo) | (ahat == hi))
     for law in (kernel.LAW_PAPER, kernel.LAW_SIGMA):
         cfg, state, meas, ref = _draw(rng, law=law, adaptive=True, projection=True, a4_min=5.0)
         _, _, st = _kernel(cfg, state, meas, ref)
-        assert st[kernel.S_AHAT + 3] == 5.0  # a_hat_4 starts below 2 < 5: held at the floor
-        cfg[kernel.C_PROJ] = 0.0
+        assert st["a_hat"][0, 3] == 5.0  # a_hat_4 starts below 2 < 5: held at the floor
+        cfg["projection"][0] = 0.0
         _, _, st = _kernel(cfg, state, meas, ref)
-        assert st[kernel.S_AHAT + 3] < 5.0
+        assert st["a_hat"][0, 3] < 5.0
         # a_hat_4 above the floor (a_hat_5 below it): the floor leaves it as the law moves it
-        cfg[kernel.C_PROJ] = 1.0
-        state[kernel.S_AHAT + 3], state[kernel.S_AHAT + 4] = 10.0, 0.1
+        cfg["projection"][0] = 1.0
+        state["a_hat"][0, 3], state["a_hat"][0, 4] = 10.0, 0.1
         _, _, st = _kernel(cfg, state, meas, ref)
         _, _, st_ref = reference_step(cfg, state, meas, ref)
-        assert 5.0 < st[kernel.S_AHAT + 3] == pytest.approx(st_ref[kernel.S_AHAT + 3], rel=1e-12)
+        assert 5.0 < st["a_hat"][0, 3] == pytest.approx(st_ref["a_hat"][0, 3], rel=1e-12)
 
 
 def test_increments_are_dt_gamma_rho():
@@ -211,32 +212,36 @@ def test_make_cfg_puts_every_field_in_its_slot():
     cfg = kernel.make_cfg(r=0.1, a=a, lambda_a=0.2, lambda_p=0.3, k_da=0.4, k_dp=0.5, dt=0.6,
                           gamma=g, adaptive=True, projection=True, a4_min=0.7, law=3,
                           box=(lo, hi), prior=prior, sigma=0.8, nu=0.9, dead_zone=1.1)
-    k = kernel
-    assert (cfg[k.C_R], cfg[k.C_LA], cfg[k.C_LP], cfg[k.C_KDA], cfg[k.C_KDP], cfg[k.C_DT]) == (
+    c = cfg[0]
+    assert (c["r"], c["lambda_a"], c["lambda_p"], c["k_da"], c["k_dp"], c["dt"]) == (
         0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
-    assert (cfg[k.C_ADAPTIVE], cfg[k.C_PROJ], cfg[k.C_A4MIN], cfg[k.C_LAW]) == (1.0, 1.0, 0.7, 3)
-    assert (cfg[k.C_SIGMA], cfg[k.C_NU], cfg[k.C_DZ]) == (0.8, 0.9, 1.1)
-    for start, want in ((k.C_A, a), (k.C_G, g), (k.C_LO, lo), (k.C_HI, hi), (k.C_A0, prior)):
-        np.testing.assert_array_equal(cfg[start : start + 8], want)
+    assert (c["adaptive"], c["projection"], c["a4_min"], c["law"]) == (1.0, 1.0, 0.7, 3)
+    assert (c["sigma"], c["nu"], c["dead_zone"]) == (0.8, 0.9, 1.1)
+    for name, want in (("a", a), ("gamma", g), ("box_lo", lo), ("box_hi", hi), ("prior", prior)):
+        np.testing.assert_array_equal(c[name], want)
+    # every field is written: no slot of the record is left at its zero
+    assert set(kernel.CONFIG.names) == set(cfg.dtype.names) and np.all(flat(cfg) != 0.0)
     plain = kernel.make_cfg(r=0.1, a=a, lambda_a=0.2, lambda_p=0.3, k_da=0.4, k_dp=0.5, dt=0.6,
                             gamma=g, adaptive=False, projection=False, a4_min=0.7)
-    assert plain[k.C_ADAPTIVE] == 0.0 and plain[k.C_PROJ] == 0.0 and plain[k.C_LAW] == 0
-    np.testing.assert_array_equal(plain[k.C_A0 : k.C_A0 + 8], a)  # the prior is a by default
-    assert np.all(plain[k.C_LO : k.C_LO + 8] == -np.inf)
-    assert np.all(plain[k.C_HI : k.C_HI + 8] == np.inf)
+    assert plain["adaptive"][0] == 0.0 and plain["projection"][0] == 0.0 and plain["law"][0] == 0
+    np.testing.assert_array_equal(plain["prior"][0], a)  # the prior is a by default
+    assert np.all(plain["box_lo"][0] == -np.inf)
+    assert np.all(plain["box_hi"][0] == np.inf)
 
 
 # -- the force-integral law -------------------------------------------------------------------
 
 def _fi_cfg(rng, li, umax, adaptive=False):
     cfg, state, meas, ref = _draw(rng, adaptive=adaptive)
-    big = np.zeros(kfi.CFG_SIZE)
-    big[: kernel.CFG_SIZE] = cfg
-    big[kfi.CFG_LI] = li
-    big[kfi.CFG_UMAX] = umax
-    st = np.zeros(kfi.ST_SIZE)
-    st[: kernel.ST_SIZE] = state
-    st[kfi.S_IEP] = rng.normal()
+    big = kfi.CONFIG.new()
+    for name in kernel.CONFIG.names:
+        big[name] = cfg[name]
+    big["lambda_i"][0] = li
+    big["u_max"][0] = umax
+    st = kfi.STATE.new()
+    for name in kernel.STATE.names:
+        st[name] = state[name]
+    st["force_integral"][0] = rng.normal()
     return big, st, meas, ref
 
 
@@ -244,17 +249,18 @@ def _fi_cfg(rng, li, umax, adaptive=False):
 def test_force_integral_is_the_paper_law_on_the_shifted_reference(adaptive):
     rng = np.random.default_rng(21)
     cfg, st, meas, ref = _fi_cfg(rng, li=0.8, umax=0.0, adaptive=adaptive)
-    li, lp, dt, integral = cfg[kfi.CFG_LI], cfg[kernel.C_LP], cfg[kernel.C_DT], st[kfi.S_IEP]
+    c, s = cfg[0], st[0]
+    li, lp, dt, integral = c["lambda_i"], c["lambda_p"], c["dt"], s["force_integral"]
     e_p = ref[0] - meas[2]
     shifted = np.array([ref[0] + li / lp * integral, ref[1], ref[2] + li * e_p])
     u, out, after = _kernel(cfg, st, meas, ref, step=kfi.control_step_fi)
-    u_ref, out_ref, st_ref = reference_step(cfg[: kernel.CFG_SIZE], st[: kernel.ST_SIZE], meas,
-                                            shifted)
+    u_ref, out_ref, st_ref = reference_step(cfg, st, meas, shifted)  # the paper's fields
     out_ref[6] = e_p  # out[6] is the true force error
     assert u == pytest.approx(u_ref, rel=1e-12)
     np.testing.assert_allclose(out, out_ref, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(after[: kernel.ST_SIZE], st_ref, rtol=1e-12, atol=1e-12)
-    assert after[kfi.S_IEP] == pytest.approx(integral + dt * e_p, rel=1e-12)
+    for name in kernel.STATE.names:
+        np.testing.assert_allclose(after[name], st_ref[name], rtol=1e-12, atol=1e-12)
+    assert after["force_integral"][0] == pytest.approx(integral + dt * e_p, rel=1e-12)
     # s_p = e_p' + Lambda_p e_p + Lambda_i I, as the module says
     assert out[4] == pytest.approx(ref[1] - meas[3] + lp * e_p + li * integral, rel=1e-12)
 
@@ -267,27 +273,28 @@ def test_force_integral_torque_bound_clips_and_holds_its_states(sign, adaptive):
     free, _, after_free = _kernel(cfg, st, meas, ref, step=kfi.control_step_fi)
     if np.sign(free) != sign:
         meas, ref = -meas, -ref
-        st[kfi.S_IEP] = -st[kfi.S_IEP]
+        st["force_integral"][0] = -st["force_integral"][0]
         free, _, after_free = _kernel(cfg, st, meas, ref, step=kfi.control_step_fi)
     assert np.sign(free) == sign
     # The torque is linear in the signals and the states it integrates: scaled to |u| = 0.8,
     # so that the clip's sign must come from u's sign, not from |u| > 1.
     c = 0.8 / abs(free)
     meas, ref = c * meas, c * ref
-    for i in (kernel.S_THAD, kernel.S_THAD_DOT_PREV, kfi.S_IEP):
-        st[i] *= c
+    for name in ("theta_ad", "theta_ad_dot_prev", "force_integral"):
+        st[name] *= c
     free, _, after_free = _kernel(cfg, st, meas, ref, step=kfi.control_step_fi)
     assert free == pytest.approx(0.8 * sign, rel=1e-9)
-    cfg[kfi.CFG_UMAX] = 0.5 * abs(free)  # bound active
+    cfg["u_max"][0] = 0.5 * abs(free)  # bound active
     u, out, after = _kernel(cfg, st, meas, ref, step=kfi.control_step_fi)
     assert u == sign * 0.5 * abs(free) and out[0] == u
-    assert after[kernel.S_THAD] == st[kernel.S_THAD] and after[kfi.S_IEP] == st[kfi.S_IEP]
-    np.testing.assert_array_equal(after[kernel.S_AHAT : kernel.S_AHAT + 8],
-                                  st[kernel.S_AHAT : kernel.S_AHAT + 8])
-    cfg[kfi.CFG_UMAX] = 2.0 * abs(free)  # bound inactive: the free step exactly
+    assert after["theta_ad"][0] == st["theta_ad"][0]
+    assert after["force_integral"][0] == st["force_integral"][0]
+    np.testing.assert_array_equal(after["a_hat"][0],
+                                  st["a_hat"][0])
+    cfg["u_max"][0] = 2.0 * abs(free)  # bound inactive: the free step exactly
     u, _, after = _kernel(cfg, st, meas, ref, step=kfi.control_step_fi)
     assert u == free
-    np.testing.assert_array_equal(after, after_free)
+    np.testing.assert_array_equal(flat(after), flat(after_free))
     if adaptive:  # the free step does adapt: the held estimates above are the bound's doing
-        assert not np.array_equal(after_free[kernel.S_AHAT : kernel.S_AHAT + 8],
-                                  st[kernel.S_AHAT : kernel.S_AHAT + 8])
+        assert not np.array_equal(after_free["a_hat"][0],
+                                  st["a_hat"][0])

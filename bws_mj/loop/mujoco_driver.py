@@ -154,13 +154,16 @@ _CALLBACKS: dict[tuple[Any, Any, Any], Any] = {}
 _ACTIVE = threading.Lock()
 
 
-def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
-    """Returns the control callback for a controller kernel and the plant's compiled sense
-    and forces (compiled on first use per kernel, ~1 s)."""
-    key = (control, sense, forces)
+def compiled_callback(control: Any, sense: Any, forces: Any, ctl_dtypes: tuple[Any, Any]) -> Any:
+    """Returns the control callback for a controller kernel on records of ``ctl_dtypes``
+    (its cfg's and its state's numpy dtypes) and the plant's compiled sense and forces
+    (compiled on first use per kernel, ~1 s)."""
+    key = (control, sense, forces, *ctl_dtypes)
     if key in _CALLBACKS:
         return _CALLBACKS[key]
     ctx_addr = _CTX_ADDR
+    cfg_ptr = _pointer_from_address(numba.from_dtype(ctl_dtypes[0]))
+    cst_ptr = _pointer_from_address(numba.from_dtype(ctl_dtypes[1]))
     # Inlined into the callback: one compilation per process and kernel, not three.
     loop = numba.njit(inline="always")(make_loop(sense, control, hold_advance, views))
     body = numba.njit(inline="always")(make_callback_body(loop, forces))
@@ -174,8 +177,8 @@ def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
         def arr(slot):
             return numba.carray(_f64_ptr(c[slot]), (c[slot + 1],))
 
-        cfg = arr(X_CFG)
-        cst = arr(X_CST)
+        cfg = numba.carray(cfg_ptr(c[X_CFG]), (1,))  # the controller's records (1,)
+        cst = numba.carray(cst_ptr(c[X_CST]), (1,))
         log = numba.carray(_f64_ptr(c[X_LOG]), (c[X_LOG + 1], c[X_LOG + 2]))
         body((cfg, cst), arr(X_OUT), arr(X_EST), arr(X_SV), arr(X_SIG), log,
                       arr(X_ACC), arr(X_PCFG), arr(X_PST), arr(X_RUN), arr(X_QPOS), arr(X_QVEL),
@@ -186,7 +189,10 @@ def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
 
 
 def _put(slot: int, arr: np.ndarray) -> None:
-    if arr.dtype != np.float64 or not arr.flags.c_contiguous:
+    if slot in (X_CFG, X_CST):  # the controller's records (1,): the callback reads their type
+        if arr.shape != (1,) or arr.dtype.names is None or not arr.flags.c_contiguous:
+            raise TypeError(f"callback array in slot {slot} must be a C-contiguous record (1,)")
+    elif arr.dtype != np.float64 or not arr.flags.c_contiguous:
         raise TypeError(f"callback array in slot {slot} must be C-contiguous float64")
     _CTX[slot] = arr.ctypes.data
     if arr.ndim == 2:
@@ -226,7 +232,8 @@ def run_mujoco_chunk(kernels: Any, controller: Any, sv: np.ndarray, sig: np.ndar
               (X_LOG, log), (X_ACC, acc), (X_PCFG, pc), (X_PST, ps), (X_RUN, run),
               (X_QPOS, d.qpos), (X_QVEL, d.qvel), (X_CTRL, d.ctrl), (X_TL, d.ten_length),
               (X_TV, d.ten_velocity), (X_MOCAP, d.mocap_pos.reshape(-1))]
-    cb = compiled_callback(kern.step, kernels.sense, kernels.forces)
+    cb = compiled_callback(kern.step, kernels.sense, kernels.forces,
+                           (kern.args[0].dtype, kern.args[1].dtype))
     if not _ACTIVE.acquire(blocking=False):
         raise ScenarioError("another MuJoCo closed-loop run holds the process-global control callback")
     try:
