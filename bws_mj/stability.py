@@ -254,8 +254,8 @@ def _frozen_controller(controller: ControllerSpec, params: ParamSet, dt: float,
     elif ctrl.adaptive:
         ctrl.cfg["adaptive"] = 0.0
         ctrl.cfg["a"][0] = ctrl.initial_estimates()
-    extra = [ctrl.state.dtype.names.index(n) for n in ctrl.state.dtype.names
-             if n not in kernel.STATE.names]  # the fields beyond the paper kernel's
+    names = tuple(ctrl.state.dtype.names or ())
+    extra = [names.index(n) for n in names if n not in kernel.STATE.names]  # beyond the paper's
     if getattr(ctrl, "lambda_i_per_s2", None) == 0.0:
         extra = []
     return ctrl, extra

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bws_mj.loop import period as P
+from bws_mj.record import flat
 
 
 def _sig(force=300.0, seen=300.0, angle=0.0, ref=310.0):
@@ -28,20 +29,23 @@ def _keep(k, t, sig, u=0.0, acc=None, log=None, log_every=1, win=(0.0, 1.0), est
 
 def test_new_accumulator_starts_the_minimum_at_infinity():
     acc = P.new_accumulator()
-    assert acc.shape == (P.ACC_SIZE,) and acc[P.A_MIN_F] == np.inf
+    assert acc.shape == (1,) and acc.dtype == P.ACCUMULATOR.dtype
+    run, cfg = acc[0]["run"], acc[0]["settings"]
+    assert run["min_force"] == np.inf
     # The verdict's settings by default count nothing: no torque limit, no start, no slack.
-    assert acc[P.A_CFG_ULIM] == np.inf and acc[P.A_CFG_START] == np.inf
-    assert acc[P.A_CFG_SLACK_F] == -np.inf
-    assert np.count_nonzero(acc) == 4  # every accumulated figure starts at 0
+    assert cfg["u_limit"] == np.inf and cfg["start"] == np.inf
+    assert cfg["slack_force"] == -np.inf
+    assert np.count_nonzero(flat(acc)) == 4  # every accumulated figure starts at 0
 
 
 def test_new_accumulator_holds_the_verdicts_settings():
     lo, hi = np.arange(P.N_EST, dtype=float), np.arange(P.N_EST, dtype=float) + 10.0
     acc = P.new_accumulator(3.8, 0.1, 1.0, (lo, hi))
-    assert (acc[P.A_CFG_ULIM], acc[P.A_CFG_START], acc[P.A_CFG_SLACK_F]) == (3.8, 0.1, 1.0)
-    assert acc[P.A_CFG_EST] == 1.0
-    assert list(acc[P.A_CFG_LO:P.A_CFG_LO + P.N_EST]) == list(lo)
-    assert list(acc[P.A_CFG_HI:P.A_CFG_HI + P.N_EST]) == list(hi)
+    cfg = acc[0]["settings"]
+    assert (cfg["u_limit"], cfg["start"], cfg["slack_force"]) == (3.8, 0.1, 1.0)
+    assert cfg["has_bounds"] == 1.0
+    assert list(cfg["est_lo"]) == list(lo)
+    assert list(cfg["est_hi"]) == list(hi)
 
 
 @pytest.mark.parametrize(("force", "seen", "angle", "u"), [
@@ -80,13 +84,13 @@ def test_metrics_accumulate_inside_the_window_only():
         _keep(k, t, _sig(force=f, ref=300.0), u=u, acc=acc, log=log, win=(0.1, 0.3))
     inside = [(f - 300.0, u) for _, t, f, u in rows if 0.1 <= t <= 0.3]  # both ends count
     assert len(inside) == 3
-    assert acc[P.A_N] == 3
-    assert acc[P.A_SUMSQ] == pytest.approx(sum(e * e for e, _ in inside))
-    assert acc[P.A_MAX_ERR] == 50.0  # |250 - 300| at t = 0.3
-    assert acc[P.A_MAX_U_WIN] == 9.0
-    assert acc[P.A_MAX_U] == 9.0 and acc[P.A_MAX_ERR_ALL] == 50.0
+    assert acc[0]["run"]["n"] == 3
+    assert acc[0]["run"]["sumsq"] == pytest.approx(sum(e * e for e, _ in inside))
+    assert acc[0]["run"]["max_err"] == 50.0  # |250 - 300| at t = 0.3
+    assert acc[0]["run"]["max_u_window"] == 9.0
+    assert acc[0]["run"]["max_u"] == 9.0 and acc[0]["run"]["max_err_all"] == 50.0
     # the minimum force only after MIN_FORCE_AFTER_S: 290 at 0.1, not... 250 at 0.3
-    assert acc[P.A_MIN_F] == 250.0
+    assert acc[0]["run"]["min_force"] == 250.0
 
 
 def test_whole_run_maxima_and_the_minimum_force_ignore_the_window():
@@ -95,9 +99,10 @@ def test_whole_run_maxima_and_the_minimum_force_ignore_the_window():
     for k, t, f, u in [(0, 0.01, 100.0, -20.0), (1, 0.06, 200.0, 5.0), (2, 0.9, 280.0, 1.0),
                        (3, 0.95, 900.0, 2.0)]:
         _keep(k, t, _sig(force=f, ref=300.0), u=u, acc=acc, log=log, win=(0.5, 0.92))
-    assert acc[P.A_MIN_F] == 200.0  # 100 N at t = 0.01 < 0.05 s is the rope's start
-    assert acc[P.A_MAX_U] == 20.0 and acc[P.A_MAX_ERR_ALL] == 600.0
-    assert acc[P.A_MAX_U_WIN] == 1.0 and acc[P.A_MAX_ERR] == 20.0 and acc[P.A_N] == 1
+    assert acc[0]["run"]["min_force"] == 200.0  # 100 N at t = 0.01 < 0.05 s is the rope's start
+    assert acc[0]["run"]["max_u"] == 20.0 and acc[0]["run"]["max_err_all"] == 600.0
+    run = acc[0]["run"]
+    assert run["max_u_window"] == 1.0 and run["max_err"] == 20.0 and run["n"] == 1
 
 
 def test_log_rows_are_written_every_log_every_periods_at_their_place():

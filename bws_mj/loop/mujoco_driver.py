@@ -22,7 +22,7 @@ from numba.extending import intrinsic
 
 from bws_mj.errors import ScenarioError
 from bws_mj.loop.drivers import make_loop
-from bws_mj.loop.period import G_ZP, G_ZP1, views
+from bws_mj.loop.period import ACCUMULATOR, G_ZP, G_ZP1, views
 from bws_mj.plants.mujoco.kernels import (
     I_MOCAPZ,
     P_COMPLIANT,
@@ -122,6 +122,7 @@ def _pointer_from_address(element: Any) -> Any:
 
 
 _f64_ptr = _pointer_from_address(types.float64)
+_acc_ptr = _pointer_from_address(numba.from_dtype(ACCUMULATOR.dtype))  # the loop's record
 _i64_ptr = _pointer_from_address(types.int64)
 
 
@@ -150,7 +151,7 @@ CTX_SIZE = X_DATA + 1
 #: Lives for the whole process: its address is compiled into the callback.
 _CTX = np.zeros(CTX_SIZE, dtype=np.int64)
 _CTX_ADDR = int(_CTX.ctypes.data)
-_CALLBACKS: dict[tuple[Any, Any, Any], Any] = {}
+_CALLBACKS: dict[tuple[Any, ...], Any] = {}
 _ACTIVE = threading.Lock()
 
 
@@ -180,8 +181,9 @@ def compiled_callback(control: Any, sense: Any, forces: Any, ctl_dtypes: tuple[A
         cfg = numba.carray(cfg_ptr(c[X_CFG]), (1,))  # the controller's records (1,)
         cst = numba.carray(cst_ptr(c[X_CST]), (1,))
         log = numba.carray(_f64_ptr(c[X_LOG]), (c[X_LOG + 1], c[X_LOG + 2]))
+        acc = numba.carray(_acc_ptr(c[X_ACC]), (1,))  # the loop's accumulator record (1,)
         body((cfg, cst), arr(X_OUT), arr(X_EST), arr(X_SV), arr(X_SIG), log,
-                      arr(X_ACC), arr(X_PCFG), arr(X_PST), arr(X_RUN), arr(X_QPOS), arr(X_QVEL),
+                      acc, arr(X_PCFG), arr(X_PST), arr(X_RUN), arr(X_QPOS), arr(X_QVEL),
                       arr(X_CTRL), arr(X_TL), arr(X_TV), arr(X_MOCAP))
 
     _CALLBACKS[key] = _cb
@@ -189,9 +191,11 @@ def compiled_callback(control: Any, sense: Any, forces: Any, ctl_dtypes: tuple[A
 
 
 def _put(slot: int, arr: np.ndarray) -> None:
-    if slot in (X_CFG, X_CST):  # the controller's records (1,): the callback reads their type
+    if slot in (X_CFG, X_CST, X_ACC):  # records (1,): the callback reads their type
         if arr.shape != (1,) or arr.dtype.names is None or not arr.flags.c_contiguous:
             raise TypeError(f"callback array in slot {slot} must be a C-contiguous record (1,)")
+        if slot == X_ACC and arr.dtype != ACCUMULATOR.dtype:
+            raise TypeError("the callback's accumulator must be of period.ACCUMULATOR's dtype")
     elif arr.dtype != np.float64 or not arr.flags.c_contiguous:
         raise TypeError(f"callback array in slot {slot} must be C-contiguous float64")
     _CTX[slot] = arr.ctypes.data

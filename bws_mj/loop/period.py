@@ -12,6 +12,7 @@ import math
 import numba
 import numpy as np
 
+from bws_mj.record import Record, field, nested
 from bws_mj.signals import (
     CONTROL_OUT,
     ESTIMATES,
@@ -67,21 +68,42 @@ LOG_SOURCE = np.array([SIGNALS.index(c) for c in STATE_ROW_COLUMNS], dtype=np.in
 N_COLS = len(LOG_COLUMNS)
 N_STATE_COLS = len(STATE_ROW_COLUMNS)
 
-# Metrics accumulator slots (acc): the figures of the metrics, then those of the verdict
-# (bws_mj.loop.verdict), then the verdict's settings, which the run writes before its first
-# period (:func:`new_accumulator`): no driver needs to know them.
-A_MAX_ERR, A_SUMSQ, A_N, A_MIN_F, A_MAX_U, A_MAX_U_WIN, A_MAX_ERR_ALL = range(7)
-#: Periods at t >= the verdict's start, and of them (and of the window's) those with the
-#: commanded torque at its limit and those with an estimate on its bound; slack periods
-#: after the start: in all, in the stretch going on, and the longest stretch.
-A_N_AFTER, A_SAT_AFTER, A_SAT_WIN, A_EST_AFTER, A_EST_WIN = range(7, 12)
-A_SLACK_N, A_SLACK_RUN, A_SLACK_LONGEST = range(12, 15)
-#: Settings: the torque limit [N m] (inf: none), the start [s], the slack force [N], 1.0
-#: where the estimates have bounds, then the bounds low[0:8] and high[0:8].
-A_CFG_ULIM, A_CFG_START, A_CFG_SLACK_F, A_CFG_EST = range(15, 19)
-A_CFG_LO = 19
-A_CFG_HI = 27
-ACC_SIZE = 35
+_P = "periods"
+#: The figures the run accumulates at every period: those of the metrics, then those of the
+#: verdict (:mod:`bws_mj.loop.verdict`). "window": t in the evaluation window; "after": t at
+#: or after the verdict's start (``SETTINGS.start``).
+FIGURES = Record("metrics accumulator figures", (
+    field("max_err", "N", "max |F - F_d| in the window (F the true rope force)"),
+    field("sumsq", "N^2", "sum of (F - F_d)^2 in the window"),
+    field("n", _P, "periods in the window"),
+    field("min_force", "N", "min rope force after MIN_FORCE_AFTER_S (inf: none yet)"),
+    field("max_u", "N m", "max |commanded torque| over the run"),
+    field("max_u_window", "N m", "max |commanded torque| in the window"),
+    field("max_err_all", "N", "max |F - F_d| over the run"),
+    field("n_after", _P, "periods after the start"),
+    field("sat_after", _P, "periods after the start with the torque at its limit"),
+    field("sat_window", _P, "periods in the window with the torque at its limit"),
+    field("est_after", _P, "periods after the start with an estimate on its bound"),
+    field("est_window", _P, "periods in the window with an estimate on its bound"),
+    field("slack_n", _P, "periods after the start with the rope slack"),
+    field("slack_run", _P, "the slack stretch going on (periods)"),
+    field("slack_longest", _P, "the longest slack stretch (periods)"),
+))
+#: The verdict's settings, which the run writes before its first period
+#: (:func:`new_accumulator`): no driver needs to know them.
+SETTINGS = Record("metrics accumulator settings", (
+    field("u_limit", "N m", "the torque limit (inf: none)"),
+    field("start", "s", "the time from which slack and saturation count"),
+    field("slack_force", "N", "the rope force at or below which the rope is slack"),
+    field("has_bounds", "flag", "1: the estimates have bounds (est_lo, est_hi)"),
+    field("est_lo", "units of a_i", "the estimates' low bounds (-inf: none)", len(ESTIMATES)),
+    field("est_hi", "units of a_i", "the estimates' high bounds (inf: none)", len(ESTIMATES)),
+))
+#: The metrics accumulator ``acc`` (1,): the figures apart from the settings.
+ACCUMULATOR = Record("metrics accumulator", (
+    nested("run", FIGURES, "the figures accumulated over the run"),
+    nested("settings", SETTINGS, "the verdict's settings (read-only to the loop)"),
+))
 
 #: A run whose rope force or motor angle exceeds these is taken as diverged.
 DIVERGE_FORCE_N = 1.0e5
@@ -98,28 +120,31 @@ def new_signals() -> np.ndarray:
 def new_accumulator(torque_limit_nm: float = np.inf, start_s: float = np.inf,
                     slack_force_n: float = -np.inf,
                     estimate_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Returns the metrics accumulator of a run at its start (ACC_SIZE,), with the verdict's
-    settings: the torque limit [N m], the time [s] from which slack and saturation count, the
-    rope force [N] at or below which the rope is slack, and the estimates' bounds (low,
-    high), shape (8,) each (None: the estimates have none). The defaults count nothing."""
-    acc = np.zeros(ACC_SIZE)
-    acc[A_MIN_F] = np.inf
-    acc[A_CFG_ULIM] = torque_limit_nm
-    acc[A_CFG_START] = start_s
-    acc[A_CFG_SLACK_F] = slack_force_n
+    """Returns the metrics accumulator of a run at its start, a record (1,) of
+    :data:`ACCUMULATOR`, with the verdict's settings: the torque limit [N m], the time [s]
+    from which slack and saturation count, the rope force [N] at or below which the rope is
+    slack, and the estimates' bounds (low, high), shape (8,) each (None: the estimates have
+    none). The defaults count nothing."""
+    acc = ACCUMULATOR.new()
+    run, cfg = acc[0]["run"], acc[0]["settings"]
+    run["min_force"] = np.inf
+    cfg["u_limit"] = torque_limit_nm
+    cfg["start"] = start_s
+    cfg["slack_force"] = slack_force_n
     if estimate_bounds is not None:
-        acc[A_CFG_EST] = 1.0
-        acc[A_CFG_LO : A_CFG_LO + N_EST] = estimate_bounds[0]
-        acc[A_CFG_HI : A_CFG_HI + N_EST] = estimate_bounds[1]
+        cfg["has_bounds"] = 1.0
+        cfg["est_lo"] = estimate_bounds[0]
+        cfg["est_hi"] = estimate_bounds[1]
     return acc
 
 
 @numba.njit(cache=True)
-def _on_bound(est, acc):  # pragma: no cover - compiled
-    """Returns whether any estimate sits on its bound (within 1e-9 of it, relative)."""
+def _on_bound(est, cfg):  # pragma: no cover - compiled
+    """Returns whether any estimate sits on its bound (within 1e-9 of it, relative); ``cfg``
+    the accumulator's settings (:data:`SETTINGS`)."""
     for i in range(N_EST):
-        lo = acc[A_CFG_LO + i]
-        hi = acc[A_CFG_HI + i]
+        lo = cfg.est_lo[i]
+        hi = cfg.est_hi[i]
         if math.isfinite(lo) and est[i] - lo <= 1e-9 * max(abs(lo), 1e-300):
             return True
         if math.isfinite(hi) and hi - est[i] <= 1e-9 * max(abs(hi), 1e-300):
@@ -142,8 +167,9 @@ def views(sig):  # pragma: no cover - compiled
 
 @numba.njit(cache=True)
 def bookkeep(k, t, sig, out, est, log, log_every, acc, win0, win1):  # pragma: no cover
-    """Updates the metrics accumulator, writes the run's log row k // log_every if due, at
-    log[k // log_every - sig[G_ROW0]] (its first log.shape[1] columns of STATE_ROW_COLUMNS: N_COLS or N_STATE_COLS); returns True
+    """Updates the metrics accumulator ``acc`` (:data:`ACCUMULATOR`), writes the run's log
+    row k // log_every if due, at log[k // log_every - sig[G_ROW0]] (its first log.shape[1]
+    columns of STATE_ROW_COLUMNS: N_COLS or N_STATE_COLS); returns True
     if the run has diverged (non-finite, or beyond DIVERGE_FORCE_N / DIVERGE_ANGLE_RAD).
 
     Metrics and ``force_N`` use the true force; ``force_measured_N`` is what the controller saw.
@@ -153,38 +179,40 @@ def bookkeep(k, t, sig, out, est, log, log_every, acc, win0, win1):  # pragma: n
     err = f - sig[G_REF]
     aerr = abs(err)
     au = abs(u)
-    sat = au >= acc[A_CFG_ULIM] * (1.0 - 1e-9)
-    bound = acc[A_CFG_EST] != 0.0 and _on_bound(est, acc)
+    m = acc[0].run
+    cfg = acc[0].settings
+    sat = au >= cfg.u_limit * (1.0 - 1e-9)
+    bound = cfg.has_bounds != 0.0 and _on_bound(est, cfg)
     if t >= win0 and t <= win1:
-        if aerr > acc[A_MAX_ERR]:
-            acc[A_MAX_ERR] = aerr
-        acc[A_SUMSQ] += err * err
-        acc[A_N] += 1.0
-        if au > acc[A_MAX_U_WIN]:
-            acc[A_MAX_U_WIN] = au
+        if aerr > m.max_err:
+            m.max_err = aerr
+        m.sumsq += err * err
+        m.n += 1.0
+        if au > m.max_u_window:
+            m.max_u_window = au
         if sat:
-            acc[A_SAT_WIN] += 1.0
+            m.sat_window += 1.0
         if bound:
-            acc[A_EST_WIN] += 1.0
-    if t >= acc[A_CFG_START]:
-        acc[A_N_AFTER] += 1.0
+            m.est_window += 1.0
+    if t >= cfg.start:
+        m.n_after += 1.0
         if sat:
-            acc[A_SAT_AFTER] += 1.0
+            m.sat_after += 1.0
         if bound:
-            acc[A_EST_AFTER] += 1.0
-        if f <= acc[A_CFG_SLACK_F]:
-            acc[A_SLACK_N] += 1.0
-            acc[A_SLACK_RUN] += 1.0
-            if acc[A_SLACK_RUN] > acc[A_SLACK_LONGEST]:
-                acc[A_SLACK_LONGEST] = acc[A_SLACK_RUN]
+            m.est_after += 1.0
+        if f <= cfg.slack_force:
+            m.slack_n += 1.0
+            m.slack_run += 1.0
+            if m.slack_run > m.slack_longest:
+                m.slack_longest = m.slack_run
         else:
-            acc[A_SLACK_RUN] = 0.0
-    if t > MIN_FORCE_AFTER_S and f < acc[A_MIN_F]:
-        acc[A_MIN_F] = f
-    if au > acc[A_MAX_U]:
-        acc[A_MAX_U] = au
-    if aerr > acc[A_MAX_ERR_ALL]:
-        acc[A_MAX_ERR_ALL] = aerr
+            m.slack_run = 0.0
+    if t > MIN_FORCE_AFTER_S and f < m.min_force:
+        m.min_force = f
+    if au > m.max_u:
+        m.max_u = au
+    if aerr > m.max_err_all:
+        m.max_err_all = aerr
     if k % log_every == 0:
         row = k // log_every - int(sig[G_ROW0])
         if 0 <= row < log.shape[0]:

@@ -25,13 +25,6 @@ from bws_mj.errors import ScenarioError
 from bws_mj.interrupts import StopRequest, signals_held, stop_on_signals
 from bws_mj.loop.drivers import run_compiled_chunk, run_python_chunk
 from bws_mj.loop.period import (
-    A_CFG_EST,
-    A_MAX_ERR,
-    A_MAX_U,
-    A_MAX_U_WIN,
-    A_MIN_F,
-    A_N,
-    A_SUMSQ,
     G_ROW0,
     MIN_FORCE_AFTER_S,
     N_COLS,
@@ -424,7 +417,8 @@ def _simulate(
     steps = k
     t_end = steps * dt
     stable = ended != "diverged"
-    window_n = acc[A_N]
+    run = acc[0]["run"]  # the figures accumulated (bws_mj.loop.period.FIGURES)
+    window_n = run["n"]
     window_empty = window_n == 0
     metrics: dict[str, Any] = {
         "stable": bool(stable),
@@ -438,19 +432,20 @@ def _simulate(
         "simulated_s": float(t_end),
         "evaluation_window_s": [float(win0), float(min(win1, t_end))],
         "window_empty": bool(window_empty),
-        "max_force_error_N": None if window_empty else float(acc[A_MAX_ERR]),
-        "rms_force_error_N": None if window_empty else float(math.sqrt(acc[A_SUMSQ] / window_n)),
-        "max_abs_torque_window_Nm": None if window_empty else float(acc[A_MAX_U_WIN]),
-        "min_rope_force_N": None if not math.isfinite(acc[A_MIN_F]) else float(acc[A_MIN_F]),
+        "max_force_error_N": None if window_empty else float(run["max_err"]),
+        "rms_force_error_N": None if window_empty else float(math.sqrt(run["sumsq"] / window_n)),
+        "max_abs_torque_window_Nm": None if window_empty else float(run["max_u_window"]),
+        "min_rope_force_N": (None if not math.isfinite(run["min_force"])
+                             else float(run["min_force"])),
         "min_rope_force_after_s": MIN_FORCE_AFTER_S,
-        "max_abs_torque_Nm": float(acc[A_MAX_U]),
+        "max_abs_torque_Nm": float(run["max_u"]),
         "control_steps": int(steps),
         "log_rate_hz": float(log_rate_used_hz),
         "wall_time_s": float(wall),
     }
     metrics.update(judge(params, scenario.reference, acc, dt, ended=ended, t_end=t_end,
                          window=(win0, win1), duration_s=float(scenario.duration_s),
-                         has_bounds=bool(acc[A_CFG_EST]), limit_modelled=_limits_torque(
+                         has_bounds=bool(acc[0]["settings"]["has_bounds"]), limit_modelled=_limits_torque(
                              plant, plant_options, ctrl)))
     if log_rate_used_hz != log_rate_hz:
         metrics["log_rate_requested_hz"] = float(log_rate_hz)

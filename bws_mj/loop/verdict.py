@@ -20,7 +20,8 @@ run did what a body-weight-support device is for. Its checks, with the threshold
   (failed).
 
 The figures the checks read are counted at every control period by
-:func:`bws_mj.loop.period.bookkeep` (the accumulator's verdict slots).
+:func:`bws_mj.loop.period.bookkeep` (the accumulator's verdict figures,
+:data:`bws_mj.loop.period.FIGURES`).
 """
 
 from __future__ import annotations
@@ -30,18 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from bws_mj.loop.period import (
-    A_EST_AFTER,
-    A_EST_WIN,
-    A_MAX_ERR,
-    A_N,
-    A_N_AFTER,
-    A_SAT_AFTER,
-    A_SAT_WIN,
-    A_SLACK_LONGEST,
-    A_SLACK_N,
-    new_accumulator,
-)
+from bws_mj.loop.period import new_accumulator
 from bws_mj.params import ParamSet
 
 #: The verdicts, from best to worst.
@@ -84,106 +74,134 @@ def worst(*verdicts: str) -> str:
     return max(verdicts, key=VERDICTS.index, default="ok")
 
 
+class _Checks(list):
+    """Returns the checks made so far (records: check, level, value, unit, threshold, text)."""
+
+    def add(self, check: str, level: str, value: float, unit: str, threshold: float,
+            text: str) -> None:
+        self.append({"check": check, "level": level, "value": float(value), "unit": unit,
+                     "threshold": float(threshold), "text": text})
+
+
+def _span(params: ParamSet, run: Any, window: tuple[float, float],
+          t_end: float) -> tuple[bool, list[float], Any, Any, Any, str]:
+    """Returns (in_window, span [s], periods, saturated periods, periods on a bound, where):
+    the evaluation window's figures, or those from the verdict's start where the run ended
+    before the window."""
+    win0, win1 = window
+    if run["n"] > 0:
+        return (True, [float(win0), float(min(win1, t_end))], run["n"], run["sat_window"],
+                run["est_window"], f"of the evaluation window t = {float(win0):g}-"
+                f"{float(min(win1, t_end)):g} s")
+    start = float(params.verdict.start_s)
+    return (False, [start, float(t_end)], run["n_after"], run["sat_after"], run["est_after"],
+            f"of t = {start:g}-{float(t_end):g} s (the run ended before the evaluation window)")
+
+
+def _check_force_error(checks: _Checks, params: ParamSet, reference: str, run: Any,
+                       in_window: bool, ended: str) -> None:
+    v = params.verdict
+    f_set = set_force_n(params, reference)
+    budget = error_budget_n(params, reference)
+    if not in_window or ended == "diverged":
+        return
+    e = float(run["max_err"])
+    fail_at = v.failed_error_fraction * f_set
+    if not math.isfinite(e) or e > fail_at:
+        checks.add("force_error", "failed", e, "N", fail_at,
+                   f"max |force error| {e:.4g} N over {100 * v.failed_error_fraction:g} % of the "
+                   f"{f_set:g} N set force ({fail_at:.4g} N)")
+    elif e > budget:
+        checks.add("force_error", "degraded", e, "N", budget,
+                   f"max |force error| {e:.4g} N over the error budget {budget:.4g} N")
+
+
+def _check_slack(checks: _Checks, params: ParamSet, run: Any, dt: float) -> dict[str, float]:
+    v = params.verdict
+    longest = float(run["slack_longest"]) * dt
+    total = float(run["slack_n"]) * dt
+    slack_f = params.safety.slack_force_n
+    if longest > v.slack_max_s:
+        checks.add("rope_slack", "failed", longest, "s", v.slack_max_s,
+                   f"rope slack (<= {slack_f:g} N) for {longest:.4g} s without pause after "
+                   f"t = {v.start_s:g} s ({total:.4g} s in all), over {v.slack_max_s:g} s")
+    elif total > 0.0:
+        checks.add("rope_slack", "degraded", total, "s", 0.0,
+                   f"rope slack (<= {slack_f:g} N) for {total:.4g} s in all after "
+                   f"t = {v.start_s:g} s (longest {longest:.4g} s)")
+    return {"rope_slack_longest_s": longest, "rope_slack_total_s": total}
+
+
+def _check_shares(checks: _Checks, params: ParamSet, n_span: Any, sat: Any, est: Any,
+                  where: str, has_bounds: bool, limit_modelled: bool) -> dict[str, float]:
+    """Checks the share of the judged span with the torque at its limit and with an estimate
+    on its bound; returns their figures."""
+    v = params.verdict
+    limit = torque_limit_nm(params)
+    share = float(sat / n_span)
+    figures = {"torque_at_limit_share": share}
+    levels: tuple[tuple[str, float], ...] = (("failed", v.torque_share_failed),
+                                             ("degraded", v.torque_share_degraded))
+    if not limit_modelled:
+        levels = (("degraded", v.torque_share_degraded),)
+    for level, thr in levels:
+        if share > thr:
+            note = "" if limit_modelled else (
+                " (neither plant nor controller limits it here: a real servo would saturate)")
+            checks.add("torque_at_limit", level, share, "-", thr,
+                       f"commanded torque at or over the servo's {limit:g} N m limit for "
+                       f"{100 * share:.3g} % {where}, over {100 * thr:g} %{note}")
+            break
+    if has_bounds:
+        eshare = float(est / n_span)
+        figures["estimates_on_bound_share"] = eshare
+        if eshare > v.estimate_bound_share:
+            checks.add("estimates_on_bound", "degraded", eshare, "-", v.estimate_bound_share,
+                       f"an adaptive estimate on its bound for {100 * eshare:.3g} % {where}, "
+                       f"over {100 * v.estimate_bound_share:g} %")
+    return figures
+
+
 def judge(params: ParamSet, reference: str, acc: np.ndarray, dt: float, *, ended: str,
           t_end: float, window: tuple[float, float], duration_s: float,
           has_bounds: bool, limit_modelled: bool = True) -> dict[str, Any]:
     """Returns the verdict's entries of the metrics: ``verdict``, ``reasons`` (one sentence
     each, with its figure and threshold), ``verdict_checks`` (the same as records: check,
     level, value, unit, threshold), ``verdict_not_judged`` (checks that could not be made)
-    and the figures read. ``limit_modelled`` False: neither the plant nor the controller
-    limits the torque, so a torque over the servo's limit still acted; the run is then at
-    worst degraded by it (a real servo would have saturated)."""
+    and the figures read, from the accumulator ``acc`` (:data:`bws_mj.loop.period.ACCUMULATOR`)
+    of a run of period ``dt`` [s]. ``limit_modelled`` False: neither the plant nor the
+    controller limits the torque, so a torque over the servo's limit still acted; the run is
+    then at worst degraded by it (a real servo would have saturated)."""
     v = params.verdict
-    checks: list[dict[str, Any]] = []
+    run = acc[0]["run"]
+    checks = _Checks()
     not_judged: list[str] = []
-
-    def add(check: str, level: str, value: float, unit: str, threshold: float, text: str) -> None:
-        checks.append({"check": check, "level": level, "value": float(value), "unit": unit,
-                       "threshold": float(threshold), "text": text})
-
-    win0, win1 = window
-    in_window = acc[A_N] > 0
-    if in_window:
-        span, n_span = [float(win0), float(min(win1, t_end))], acc[A_N]
-        sat, est = acc[A_SAT_WIN], acc[A_EST_WIN]
-        where = f"of the evaluation window t = {span[0]:g}-{span[1]:g} s"
-    else:
-        span, n_span = [float(v.start_s), float(t_end)], acc[A_N_AFTER]
-        sat, est = acc[A_SAT_AFTER], acc[A_EST_AFTER]
-        where = f"of t = {span[0]:g}-{span[1]:g} s (the run ended before the evaluation window)"
+    in_window, span, n_span, sat, est, where = _span(params, run, window, t_end)
     figures: dict[str, Any] = {"verdict_span_s": span}
-
     if ended == "diverged":
-        add("divergence", "failed", t_end, "s", duration_s,
-            f"diverged at t = {t_end:.6g} s of {duration_s:g} s")
+        checks.add("divergence", "failed", t_end, "s", duration_s,
+                   f"diverged at t = {t_end:.6g} s of {duration_s:g} s")
     elif ended == "interrupted":
-        add("interrupted", "degraded", t_end, "s", duration_s,
-            f"interrupted at t = {t_end:.6g} s of {duration_s:g} s: judged over what ran")
-
-    f_set = set_force_n(params, reference)
-    budget = error_budget_n(params, reference)
-    figures["error_budget_N"] = budget
-    if in_window and ended != "diverged":
-        e = float(acc[A_MAX_ERR])
-        fail_at = v.failed_error_fraction * f_set
-        if not math.isfinite(e) or e > fail_at:
-            add("force_error", "failed", e, "N", fail_at,
-                f"max |force error| {e:.4g} N over {100 * v.failed_error_fraction:g} % of the "
-                f"{f_set:g} N set force ({fail_at:.4g} N)")
-        elif e > budget:
-            add("force_error", "degraded", e, "N", budget,
-                f"max |force error| {e:.4g} N over the error budget {budget:.4g} N")
-    elif not in_window:
+        checks.add("interrupted", "degraded", t_end, "s", duration_s,
+                   f"interrupted at t = {t_end:.6g} s of {duration_s:g} s: judged over what ran")
+    figures["error_budget_N"] = error_budget_n(params, reference)
+    _check_force_error(checks, params, reference, run, in_window, ended)
+    if not in_window:
         not_judged.append(f"force error: the run ended at t = {t_end:.6g} s, before the "
-                          f"evaluation window (t >= {win0:g} s)")
-
-    longest = float(acc[A_SLACK_LONGEST]) * dt
-    total = float(acc[A_SLACK_N]) * dt
-    figures["rope_slack_longest_s"] = longest
-    figures["rope_slack_total_s"] = total
-    slack_f = params.safety.slack_force_n
-    if longest > v.slack_max_s:
-        add("rope_slack", "failed", longest, "s", v.slack_max_s,
-            f"rope slack (<= {slack_f:g} N) for {longest:.4g} s without pause after "
-            f"t = {v.start_s:g} s ({total:.4g} s in all), over {v.slack_max_s:g} s")
-    elif total > 0.0:
-        add("rope_slack", "degraded", total, "s", 0.0,
-            f"rope slack (<= {slack_f:g} N) for {total:.4g} s in all after t = {v.start_s:g} s "
-            f"(longest {longest:.4g} s)")
-
-    limit = torque_limit_nm(params)
-    figures["torque_limit_Nm"] = limit
+                          f"evaluation window (t >= {window[0]:g} s)")
+    figures.update(_check_slack(checks, params, run, dt))
+    figures["torque_limit_Nm"] = torque_limit_nm(params)
     figures["torque_limit_modelled"] = bool(limit_modelled)
     if n_span > 0:
-        share = float(sat / n_span)
-        figures["torque_at_limit_share"] = share
-        levels: tuple[tuple[str, float], ...] = (("failed", v.torque_share_failed),
-                                                 ("degraded", v.torque_share_degraded))
-        if not limit_modelled:
-            levels = (("degraded", v.torque_share_degraded),)
-        for level, thr in levels:
-            if share > thr:
-                note = "" if limit_modelled else (
-                    " (neither plant nor controller limits it here: a real servo would saturate)")
-                add("torque_at_limit", level, share, "-", thr,
-                    f"commanded torque at or over the servo's {limit:g} N m limit for "
-                    f"{100 * share:.3g} % {where}, over {100 * thr:g} %{note}")
-                break
-        if has_bounds:
-            eshare = float(est / n_span)
-            figures["estimates_on_bound_share"] = eshare
-            if eshare > v.estimate_bound_share:
-                add("estimates_on_bound", "degraded", eshare, "-", v.estimate_bound_share,
-                    f"an adaptive estimate on its bound for {100 * eshare:.3g} % {where}, "
-                    f"over {100 * v.estimate_bound_share:g} %")
+        figures.update(_check_shares(checks, params, n_span, sat, est, where, has_bounds,
+                                     limit_modelled))
     elif ended != "diverged":
         not_judged.append(f"torque and estimates: the run ended at t = {t_end:.6g} s, before "
                           f"t = {v.start_s:g} s")
-
     return {
         "verdict": worst(*(c["level"] for c in checks)),
         "reasons": [c["text"] for c in checks],
-        "verdict_checks": checks,
+        "verdict_checks": list(checks),
         "verdict_not_judged": not_judged,
         **figures,
     }

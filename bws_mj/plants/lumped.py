@@ -18,7 +18,7 @@ import scipy.linalg
 
 from bws_mj.params import DeviceParams, ParamSet
 from bws_mj.plants.base import StepKernels
-from bws_mj.signals import Layout
+from bws_mj.record import Record, field, nested
 
 STATE_LABELS = ("phi_rad", "x_w_m", "phi_dot_rad_per_s", "x_w_dot_m_per_s")
 TASK_STATE_LABELS = ("theta_a_rad", "theta_p_n", "theta_a_dot_rad_per_s", "theta_p_dot_n_per_s")
@@ -27,7 +27,8 @@ TASK_STATE_LABELS = ("theta_a_rad", "theta_p_n", "theta_a_dot_rad_per_s", "theta
 def matrices(dev: DeviceParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Returns M, B, K (2x2) and xi (2,) of Eqs. (3)-(5), (8)."""
     r = dev.r_m_per_rad
-    bs, ks, kl = dev.spring_damping_ns_per_m, dev.spring_stiffness_n_per_m, dev.rope_stiffness_n_per_m
+    bs, ks = dev.spring_damping_ns_per_m, dev.spring_stiffness_n_per_m
+    kl = dev.rope_stiffness_n_per_m
     M = np.diag([dev.rotor_inertia_kgm2, dev.trolley2_mass_kg])
     B = np.array([[dev.motor_damping_nms + bs * r * r, -bs * r], [-bs * r, bs]])
     K = np.array([[ks * r * r, -ks * r], [-ks * r, ks + 4.0 * kl]])
@@ -59,7 +60,8 @@ def rhs(t: float, x: np.ndarray, u: float, z: float, dev: DeviceParams) -> np.nd
 def rhs_task(
     t: float, xt: np.ndarray, u: float, zp: tuple[float, float, float], dev: DeviceParams
 ) -> np.ndarray:
-    """Returns xt' of Eq. (A5) for xt [theta_a, theta_p, theta_a', theta_p'] and zp = (z, z', z'')."""
+    """Returns xt' of Eq. (A5) for xt [theta_a, theta_p, theta_a', theta_p'] and
+    zp = (z, z', z'')."""
     a = dev.a_vector()
     r = dev.r_m_per_rad
     th_a, th_p, dth_a, dth_p = xt
@@ -147,21 +149,27 @@ def initial_state(zp0: np.ndarray) -> np.ndarray:
     return np.array([0.0, zp0[0] / 2.0, 0.0, zp0[1] / 2.0])
 
 
-#: Slots of the compiled plant's one float array (``kernels().args``): its live state x and
-#: what a step reads.
-BUF = Layout((
-    STATE_LABELS,
-    ("rope_stiffness_n_per_m", "r_m_per_rad"),
-    tuple(f"Phi_{i}{j}" for i in range(4) for j in range(4)),
-    tuple(f"Gu_{i}" for i in range(4)),
-    tuple(f"Gz_{i}" for i in range(4)),
-    tuple(f"Gs_{i}" for i in range(4)),
+_X = "x = [phi, x_w, phi', x_w'] (rad, m, rad/s, m/s)"
+#: The compiled plant's state between periods.
+STATE = Record("lumped plant state", (
+    field("x", "rad, m, rad/s, m/s", f"the state {_X}", 4),
+    field("torso_z", "m", "the torso height of the last measure() (what extras() reports)"),
 ))
-B_X = BUF.start(STATE_LABELS)
-B_KL = BUF.index("rope_stiffness_n_per_m")
-B_R = BUF.index("r_m_per_rad")
-B_PHI = BUF.index("Phi_00")
-B_GU, B_GZ, B_GS = BUF.index("Gu_0"), BUF.index("Gz_0"), BUF.index("Gs_0")
+#: The compiled plant's configuration: the exact discretization (:class:`Discretization`).
+CONFIG = Record("lumped plant configuration", (
+    field("k_l", "N/m", "rope stiffness k_l (device.rope_stiffness_n_per_m)"),
+    field("r", "m/rad", "pulley radius r (device.r_m_per_rad)"),
+    field("phi", "-", f"Phi of x[k+1] = Phi x + Gu u + Gz z0 + Gs (z1 - z0), on {_X}", (4, 4)),
+    field("gu", "per N m", "Gu, the torque's column (zero-order hold)", 4),
+    field("gz", "per m", "Gz, the torso height's column", 4),
+    field("gs", "per m", "Gs, the torso step's column (first-order hold)", 4),
+))
+#: The compiled plant's one record (``kernels().args``): its state apart from its
+#: configuration.
+PLANT = Record("lumped plant", (
+    nested("state", STATE, "the live state"),
+    nested("cfg", CONFIG, "what a step reads"),
+))
 
 
 @numba.njit(cache=True)
@@ -169,32 +177,35 @@ def sense(plant, k, zp, meas4, extra):  # pragma: no cover - compiled
     """Writes [theta_a, theta_a', theta_p, theta_p'] (rad, rad/s, N, N/s) into meas4 and
     [torso_z_m, trolley1_x_m, trolley2_x_m, rope force N] into extra (exact sensor).
 
-    plant: the one array laid out by :data:`BUF` (see :meth:`LumpedPlant.kernels`).
+    plant: the record (1,) of :data:`PLANT` (see :meth:`LumpedPlant.kernels`).
     """
-    b = plant
-    kl = b[B_KL]
-    meas4[0] = b[B_X]
-    meas4[1] = b[B_X + 2]
-    meas4[2] = kl * (2.0 * b[B_X + 1] - zp[0])
-    meas4[3] = kl * (2.0 * b[B_X + 3] - zp[1])
+    p = plant[0]
+    x = p.state.x
+    kl = p.cfg.k_l
+    meas4[0] = x[0]
+    meas4[1] = x[2]
+    meas4[2] = kl * (2.0 * x[1] - zp[0])
+    meas4[3] = kl * (2.0 * x[3] - zp[1])
     extra[0] = zp[0]
-    extra[1] = b[B_R] * b[B_X]
-    extra[2] = b[B_X + 1]
+    extra[1] = p.cfg.r * x[0]
+    extra[2] = x[1]
     extra[3] = meas4[2]
 
 
 @numba.njit(cache=True)
 def advance(plant, k, u, z0, z1):  # pragma: no cover - compiled
-    """Advances the state in ``plant`` (laid out by :data:`BUF`) by one period (torque u
-    held, torso z0 -> z1); the arithmetic of :func:`lumped_step`, in the same order."""
-    b = plant
+    """Advances the state of ``plant`` (the record of :data:`PLANT`) by one period (torque
+    u held, torso z0 -> z1); the arithmetic of :func:`lumped_step`, in the same order."""
+    p = plant[0]
+    x = p.state.x
+    c = p.cfg
+    phi, gu, gz, gs = c.phi, c.gu, c.gz, c.gs
     dz = z1 - z0
-    x0, x1, x2, x3 = b[B_X], b[B_X + 1], b[B_X + 2], b[B_X + 3]
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
     for i in range(4):
-        r = B_PHI + 4 * i
-        b[B_X + i] = (
-            b[r] * x0 + b[r + 1] * x1 + b[r + 2] * x2 + b[r + 3] * x3
-            + b[B_GU + i] * u + b[B_GZ + i] * z0 + b[B_GS + i] * dz
+        x[i] = (
+            phi[i, 0] * x0 + phi[i, 1] * x1 + phi[i, 2] * x2 + phi[i, 3] * x3
+            + gu[i] * u + gz[i] * z0 + gs[i] * dz
         )
 
 
@@ -213,25 +224,28 @@ class LumpedPlant:
         self.period_s = float(period_s)
         self.disc = Discretization.of(dev, period_s)
         d = self.disc
-        self._buf = np.concatenate([
-            np.zeros(4), [dev.rope_stiffness_n_per_m, dev.r_m_per_rad],
-            d.Phi.ravel(), d.Gu, d.Gz, d.Gs,
-        ])
-        self._z = 0.0
+        self._rec = PLANT.new()
+        c = self._rec[0]["cfg"]
+        c["k_l"], c["r"] = dev.rope_stiffness_n_per_m, dev.r_m_per_rad
+        c["phi"], c["gu"], c["gz"], c["gs"] = d.Phi, d.Gu, d.Gz, d.Gs
 
     @property
     def x(self) -> np.ndarray:
-        """Returns the live state [phi, x_w, phi', x_w'] (a view of the compiled plant's array)."""
-        return self._buf[B_X : B_X + 4]
+        """Returns the live state [phi, x_w, phi', x_w'] (a view of the compiled plant's record)."""
+        return self._rec[0]["state"]["x"]
 
     @x.setter
     def x(self, value: np.ndarray) -> None:
-        self._buf[B_X : B_X + 4] = value
+        self._rec[0]["state"]["x"] = value
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns the live state: the record (1,) of x and the torso height last measured."""
+        return {"state": self._rec["state"]}
 
     def reset(self, zp0: np.ndarray) -> None:
         """Sets the state of :func:`initial_state` for torso motion zp0 (3,)."""
         self.x[:] = initial_state(zp0)
-        self._z = float(zp0[0])
+        self._rec[0]["state"]["torso_z"] = float(zp0[0])
 
     @classmethod
     def from_params(cls, params: ParamSet, period_s: float) -> LumpedPlant:
@@ -244,23 +258,23 @@ class LumpedPlant:
         for name in ("measure", "extras", "advance"):
             if getattr(type(self), name) is not getattr(LumpedPlant, name):
                 return None
-        return StepKernels(sense, advance, self._buf)
+        return StepKernels(sense, advance, self._rec)
 
     def _sense(self, zp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         meas4, extra = np.zeros(4), np.zeros(4)
-        sense(self._buf, 0, np.asarray(zp, float), meas4, extra)
+        sense(self._rec, 0, np.asarray(zp, float), meas4, extra)
         return meas4, extra
 
     def extras(self) -> np.ndarray:
         """Returns [torso_z_m, trolley1_x_m, trolley2_x_m, rope force N] (kinematic torso,
         exact sensor) at the torso height of the last measurement."""
-        return self._sense(np.array([self._z, 0.0, 0.0]))[1]
+        return self._sense(np.array([self._rec[0]["state"]["torso_z"], 0.0, 0.0]))[1]
 
     def measure(self, zp: np.ndarray) -> np.ndarray:
         """Returns [theta_a, theta_a', theta_p, theta_p'] (rad, rad/s, N, N/s)."""
-        self._z = float(zp[0])
+        self._rec[0]["state"]["torso_z"] = float(zp[0])
         return self._sense(zp)[0]
 
     def advance(self, u: float, z0: float, z1: float) -> None:
         """Advances one control period under torque u [N m] held, torso z0 -> z1 [m]."""
-        advance(self._buf, 0, float(u), float(z0), float(z1))
+        advance(self._rec, 0, float(u), float(z0), float(z1))
