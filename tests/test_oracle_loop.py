@@ -14,7 +14,9 @@ from bws_mj.record import flat
 
 def _sig(force=300.0, seen=300.0, angle=0.0, ref=310.0):
     sig = P.new_signals()
-    sig[P.I_FORCE], sig[P.I_FORCE_SEEN], sig[P.I_ANGLE], sig[P.G_REF] = force, seen, angle, ref
+    at = P.SIGNAL_AT
+    sig[at.force_N], sig[at.force_measured_N], sig[at.motor_angle_rad] = force, seen, angle
+    sig[at.force_ref_N] = ref
     return sig
 
 
@@ -71,7 +73,9 @@ def test_any_non_finite_signal_is_divergence(which, bad):
     if which == "u":
         u = bad
     else:
-        sig[{"force": P.I_FORCE, "seen": P.I_FORCE_SEEN, "angle": P.I_ANGLE}[which]] = bad
+        at = P.SIGNAL_AT
+        slot = {"force": at.force_N, "seen": at.force_measured_N, "angle": at.motor_angle_rad}
+        sig[slot[which]] = bad
     assert _keep(0, 0.0, sig, u=u)[0]
 
 
@@ -111,7 +115,7 @@ def test_log_rows_are_written_every_log_every_periods_at_their_place():
     est = np.arange(P.N_EST, dtype=float) + 0.5
     for k in range(9):
         sig = _sig(force=300.0 + k, ref=300.0)
-        sig[P.G_ROW0] = 1.0  # this log holds the run's rows 1, 2, 3
+        sig[P.GROUP_AT.log_row0] = 1.0  # this log holds the run's rows 1, 2, 3
         _keep(k, 0.001 * k, sig, u=10.0 + k, acc=acc, log=log, log_every=3, est=est)
     # rows k // 3 - 1 for k = 3, 6 (k = 0 is row 0, before this log; k = 9 is not run)
     assert np.all(log[2] == -1.0)
@@ -134,11 +138,13 @@ def test_a_log_of_the_run_columns_only_takes_the_first_n_cols():
 def test_views_are_the_named_slices_of_the_signals():
     sig = np.arange(P.N_SIG, dtype=float)
     zp, zp1, ref, meas, meas4, extra = P.views(sig)
-    assert zp[0] == P.G_ZP and zp1[0] == P.G_ZP1 and ref[0] == P.G_REF and meas[0] == P.G_MEAS
+    at = P.GROUP_AT
+    assert zp[0] == at.torso and zp1[0] == at.torso_next and ref[0] == at.ref
+    assert meas[0] == at.meas
     assert (len(zp), len(zp1), len(ref), len(meas), len(meas4)) == (3, 3, 3, P.N_MEAS, 4)
-    assert extra[0] == P.G_EXTRA and len(extra) == P.N_EXTRA + P.N_PSTATE
+    assert extra[0] == P.GROUP_AT.extra and len(extra) == P.N_EXTRA + P.N_PSTATE
     zp[1] = -5.0  # views, not copies
-    assert sig[P.G_ZP + 1] == -5.0
+    assert sig[P.GROUP_AT.torso + 1] == -5.0
 
 
 def test_rows_past_the_end_of_a_chunks_log_are_not_written():
@@ -148,7 +154,19 @@ def test_rows_past_the_end_of_a_chunks_log_are_not_written():
     assert log.shape[1] > 3
     for k in (0, 1, 2, 3):  # rows 0 .. 3 of the run; this log holds rows 1 and 2
         sig = _sig(force=300.0 + k, ref=300.0)
-        sig[P.G_ROW0] = 1.0
+        sig[P.GROUP_AT.log_row0] = 1.0
         _keep(k, 0.001 * k, sig, log=log)
     names = [P.SIGNALS.names[i] for i in P.LOG_SOURCE[: log.shape[1]]]
     assert [dict(zip(names, r))["force_N"] for r in log] == [301.0, 302.0]
+
+
+def test_the_signal_names_are_their_slots_in_the_layout():
+    """GROUP_AT and SIGNAL_AT come from the names of the layout: each group starts at its
+    first signal's slot, and every signal is found at its own name."""
+    for group, names in P.GROUPS.items():
+        start = getattr(P.GROUP_AT, group)
+        assert P.SIGNALS.names[start : start + len(names)] == names, group
+    assert list(P.GROUP_AT) == sorted(P.GROUP_AT)  # the groups in the layout's order
+    for name in P.SIGNALS.names:
+        assert P.SIGNALS.names[getattr(P.SIGNAL_AT, name)] == name
+    assert P.GROUP_AT.plant_state == P.GROUP_AT.extra + P.N_EXTRA  # one view writes both

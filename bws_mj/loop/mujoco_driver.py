@@ -22,7 +22,7 @@ from numba.extending import intrinsic
 
 from bws_mj.errors import ScenarioError
 from bws_mj.loop.drivers import make_loop
-from bws_mj.loop.period import ACCUMULATOR, G_ZP, G_ZP1, views
+from bws_mj.loop.period import ACCUMULATOR, GROUP_AT, views
 from bws_mj.plants.mujoco.kernels import (
     I_MOCAPZ,
     P_COMPLIANT,
@@ -76,10 +76,10 @@ def make_callback_body(loop: Any, forces: Any) -> Any:
                 pstate[S_DIV] = 1.0
                 pstate[S_KDIV] = k
                 return
-            pstate[S_Z0] = sig[G_ZP]
-            pstate[S_Z1] = sig[G_ZP1]
-            pstate[S_ZD] = sig[G_ZP + 1]
-            pstate[S_ZDD] = sig[G_ZP + 2]
+            pstate[S_Z0] = sig[GROUP_AT.torso]
+            pstate[S_Z1] = sig[GROUP_AT.torso_next]
+            pstate[S_ZD] = sig[GROUP_AT.torso + 1]
+            pstate[S_ZDD] = sig[GROUP_AT.torso + 2]
             pstate[S_U] = out[0]  # the torque the period computed (torque_Nm)
         z0 = pstate[S_Z0]
         z1 = pstate[S_Z1]

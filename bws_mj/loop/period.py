@@ -1,13 +1,19 @@
 """Returns the signals of a control period and its bookkeeping (metrics, log, divergence).
 
 All signals of a period live in one float array ``sig`` laid out by :data:`SIGNALS`
-(names from :mod:`bws_mj.signals`); the log columns are gathered from it by name. The
-order of a period is in :func:`bws_mj.loop.drivers.make_loop`.
+(names from :mod:`bws_mj.signals`, in the named :data:`GROUPS`); compiled code reads it
+by name through :data:`GROUP_AT` and :data:`SIGNAL_AT`, and the log columns are gathered
+from it by name. A float layout, not a record: the log gathers its columns by slot
+(:data:`LOG_SOURCE`), and a plant's sense writes its extras and its state through one
+view. The metrics accumulator is a record (:data:`ACCUMULATOR`). The order of a period is
+in :func:`bws_mj.loop.drivers.make_loop`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
+from typing import Any
 
 import numba
 import numpy as np
@@ -27,39 +33,33 @@ from bws_mj.signals import (
 )
 
 TORSO_NEXT = ("torso_z_next_m", "torso_velocity_next_m_per_s", "torso_accel_next_m_per_s2")
-#: Every signal of one period, in one array: sig[SIGNALS.index(name)].
-SIGNALS = Layout(
-    (
-        ("t_s",),
-        MEASUREMENT,
-        REFERENCE,
-        TORSO,
-        TORSO_NEXT,
-        PLANT_EXTRAS,
-        PLANT_STATE,  # right after the extras: a plant's sense writes both through one view
-        ("force_error_N",),
-        CONTROL_OUT,
-        ESTIMATES,
-        ("log_row0",),  # not a signal: the row of the run that log[0] holds (see bookkeep)
-    )
-)
+#: The groups of a period's signals, by name, in the order :data:`SIGNALS` lays them out.
+GROUPS = {
+    "t": ("t_s",),
+    "meas": MEASUREMENT,
+    "ref": REFERENCE,
+    "torso": TORSO,  # z_p(t): z, z', z''
+    "torso_next": TORSO_NEXT,  # z_p(t + T)
+    "extra": PLANT_EXTRAS,
+    "plant_state": PLANT_STATE,  # right after the extras: a plant's sense writes both at once
+    "force_error": ("force_error_N",),
+    "out": CONTROL_OUT,
+    "est": ESTIMATES,
+    # not a signal: the run's row that log[0] holds: 0 for a log of the whole run, the
+    # chunk's first row for a log of one chunk (rows stream out chunk by chunk in flat memory)
+    "log_row0": ("log_row0",),
+}
+#: Every signal of one period, in one float array ``sig``: sig[SIGNALS.index(name)].
+SIGNALS = Layout(tuple(GROUPS.values()))
 N_SIG = SIGNALS.size
-G_T = SIGNALS.index("t_s")
-G_MEAS = SIGNALS.start(MEASUREMENT)
-G_REF = SIGNALS.start(REFERENCE)
-G_ZP = SIGNALS.start(TORSO)
-G_ZP1 = SIGNALS.start(TORSO_NEXT)
-G_EXTRA = SIGNALS.start(PLANT_EXTRAS)
-G_ERR = SIGNALS.index("force_error_N")
-G_OUT = SIGNALS.start(CONTROL_OUT)
-G_EST = SIGNALS.start(ESTIMATES)
-#: sig[G_ROW0]: the run's row that log[0] holds: 0 for a log of the whole run, the chunk's
-#: first row for a log of one chunk (rows stream out chunk by chunk in flat memory).
-G_ROW0 = SIGNALS.index("log_row0")
-I_FORCE = SIGNALS.index("force_N")  # the true rope force: metrics score it
-I_FORCE_SEEN = SIGNALS.index("force_measured_N")
-I_ANGLE = SIGNALS.index("motor_angle_rad")
-N_MEAS, N_EXTRA, N_OUT, N_EST = len(MEASUREMENT), len(PLANT_EXTRAS), len(CONTROL_OUT), len(ESTIMATES)
+#: sig[GROUP_AT.meas]: where each group of :data:`GROUPS` starts (numba reads it as constants).
+_GroupAt: Any = namedtuple("GroupAt", tuple(GROUPS))  # type: ignore[misc]  # names from GROUPS
+GROUP_AT: Any = _GroupAt(*[SIGNALS.start(g) for g in GROUPS.values()])
+#: sig[SIGNAL_AT.force_N]: where each signal is, by its name in :mod:`bws_mj.signals`.
+_SignalAt: Any = namedtuple("SignalAt", SIGNALS.names)  # type: ignore[misc]  # names of SIGNALS
+SIGNAL_AT: Any = _SignalAt(*range(N_SIG))
+N_MEAS, N_EXTRA, N_OUT, N_EST = len(MEASUREMENT), len(PLANT_EXTRAS), len(CONTROL_OUT), len(
+    ESTIMATES)
 N_PSTATE = len(PLANT_STATE)
 
 #: The log's columns gathered from ``sig``: STATE_ROW_COLUMNS[c] = SIGNALS.names[LOG_SOURCE[c]].
@@ -160,23 +160,25 @@ def views(sig):  # pragma: no cover - compiled
     Drivers take them once per chunk: slicing at every period would cost more than the
     period's arithmetic.
     """
-    meas = sig[G_MEAS : G_MEAS + N_MEAS]
-    return (sig[G_ZP : G_ZP + 3], sig[G_ZP1 : G_ZP1 + 3], sig[G_REF : G_REF + 3], meas, meas[0:4],
-            sig[G_EXTRA : G_EXTRA + N_EXTRA + N_PSTATE])
+    at = GROUP_AT
+    meas = sig[at.meas : at.meas + N_MEAS]
+    return (sig[at.torso : at.torso + 3], sig[at.torso_next : at.torso_next + 3],
+            sig[at.ref : at.ref + 3], meas, meas[0:4],
+            sig[at.extra : at.extra + N_EXTRA + N_PSTATE])
 
 
 @numba.njit(cache=True)
 def bookkeep(k, t, sig, out, est, log, log_every, acc, win0, win1):  # pragma: no cover
     """Updates the metrics accumulator ``acc`` (:data:`ACCUMULATOR`), writes the run's log
-    row k // log_every if due, at log[k // log_every - sig[G_ROW0]] (its first log.shape[1]
-    columns of STATE_ROW_COLUMNS: N_COLS or N_STATE_COLS); returns True
-    if the run has diverged (non-finite, or beyond DIVERGE_FORCE_N / DIVERGE_ANGLE_RAD).
+    row k // log_every if due, at log[k // log_every - sig[GROUP_AT.log_row0]] (its first
+    log.shape[1] columns of STATE_ROW_COLUMNS: N_COLS or N_STATE_COLS); returns True if the
+    run has diverged (non-finite, or beyond DIVERGE_FORCE_N / DIVERGE_ANGLE_RAD).
 
     Metrics and ``force_N`` use the true force; ``force_measured_N`` is what the controller saw.
     """
-    f = sig[I_FORCE]
+    f = sig[SIGNAL_AT.force_N]  # the true rope force: metrics score it
     u = out[0]
-    err = f - sig[G_REF]
+    err = f - sig[SIGNAL_AT.force_ref_N]
     aerr = abs(err)
     au = abs(u)
     m = acc[0].run
@@ -214,19 +216,19 @@ def bookkeep(k, t, sig, out, est, log, log_every, acc, win0, win1):  # pragma: n
     if aerr > m.max_err_all:
         m.max_err_all = aerr
     if k % log_every == 0:
-        row = k // log_every - int(sig[G_ROW0])
+        row = k // log_every - int(sig[GROUP_AT.log_row0])
         if 0 <= row < log.shape[0]:
-            sig[G_T] = t
-            sig[G_ERR] = err
+            sig[SIGNAL_AT.t_s] = t
+            sig[SIGNAL_AT.force_error_N] = err
             for i in range(N_OUT):
-                sig[G_OUT + i] = out[i]
+                sig[GROUP_AT.out + i] = out[i]
             for i in range(N_EST):
-                sig[G_EST + i] = est[i]
+                sig[GROUP_AT.est + i] = est[i]
             L = log[row]
             for c in range(L.shape[0]):
                 L[c] = sig[LOG_SOURCE[c]]
-    fs = sig[I_FORCE_SEEN]
-    th = sig[I_ANGLE]
+    fs = sig[SIGNAL_AT.force_measured_N]
+    th = sig[SIGNAL_AT.motor_angle_rad]
     if not (math.isfinite(f) and math.isfinite(fs) and math.isfinite(u) and math.isfinite(th)):
         return True
     return abs(f) > DIVERGE_FORCE_N or abs(th) > DIVERGE_ANGLE_RAD

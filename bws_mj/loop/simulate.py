@@ -25,7 +25,7 @@ from bws_mj.errors import ScenarioError
 from bws_mj.interrupts import StopRequest, signals_held, stop_on_signals
 from bws_mj.loop.drivers import run_compiled_chunk, run_python_chunk
 from bws_mj.loop.period import (
-    G_ROW0,
+    GROUP_AT,
     MIN_FORCE_AFTER_S,
     N_COLS,
     N_STATE_COLS,
@@ -331,7 +331,7 @@ def _simulate(
         pick: Any = [rows_cols.index(c) for c in cols]
     else:
         pick = slice(0, len(cols))
-    if keep_data:  # the whole run's rows, log[r] = row r (sig[G_ROW0] = 0)
+    if keep_data:  # the whole run's rows, log[r] = row r (sig[GROUP_AT.log_row0] = 0)
         bufs = [np.full((n_rows, width), np.nan)]
     else:  # two chunk-sized buffers, in turn: one is filled while the other is written out
         cap = min(n_rows, (chunk - 1) // log_every + 2)
@@ -376,7 +376,7 @@ def _simulate(
             k1 = min(n_steps, k + chunk)
             if not keep_data:  # this chunk's rows from log[0]; the buffer not being written out
                 log, row0 = bufs[cur], rows_done
-                sig[G_ROW0] = row0
+                sig[GROUP_AT.log_row0] = row0
             diverged_at = run_chunk(sv, sig, dt, k, k1, log, log_every, acc, win0, win1)
             k_end = k1 if diverged_at < 0 else diverged_at + 1
             new_rows = min(n_rows, (k_end - 1) // log_every + 1)
