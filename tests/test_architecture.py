@@ -18,6 +18,7 @@ LAYERS = {
     "bws_mj.errors": (0, "base"),
     "bws_mj.params": (0, "base"),
     "bws_mj.signals": (0, "base"),
+    "bws_mj.record": (0, "base"),  # named records of the compiled arrays
     "bws_mj.interrupts": (0, "base"),
     "bws_mj.progress": (0, "base"),  # progress lines of long commands
     "bws_mj.runlabel": (0, "base"),  # the name of the run in progress (for its messages)
