@@ -26,11 +26,16 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from bws_mj.params import ADAPTATION_LAWS
 from bws_mj.record import Record, field
 from bws_mj.signals import CONTROL_OUT
 
-#: Codes of the adaptation laws (CONFIG ``law``), in the order of bws_mj.params.ADAPTATION_LAWS.
-LAW_PAPER, LAW_PROJECTION, LAW_SIGMA, LAW_EMOD, LAW_DEADZONE = 0, 1, 2, 3, 4
+#: Codes of the adaptation laws (CONFIG ``law``): their places in ADAPTATION_LAWS, by name.
+LAW_PAPER = ADAPTATION_LAWS.index("paper")
+LAW_PROJECTION = ADAPTATION_LAWS.index("projection")
+LAW_SIGMA = ADAPTATION_LAWS.index("sigma")
+LAW_EMOD = ADAPTATION_LAWS.index("e-mod")
+LAW_DEADZONE = ADAPTATION_LAWS.index("dead-zone")
 _A = "the units of a_i, Eq. (33)"
 
 #: The configuration of :func:`control_step` (:func:`make_cfg` writes it).
