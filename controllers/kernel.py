@@ -47,7 +47,7 @@ CONFIG_FIELDS = (
     field("k_da", "N m s/rad", "K_Da of (A6), gains.k_da"),
     field("k_dp", "s", "K_Dp of (A7), gains.k_dp"),
     field("dt", "s", "control period T"),
-    field("gamma", "units of a_i^2 per (rho_i s)", "adaptation gains Gamma of (A11)", 8),
+    field("gamma", "-", "adaptation gains gamma_1..gamma_8 of (A11), Table 1", 8),
     field("adaptive", "flag", "1: a_hat from (A11) in place of the nominal a"),
     field("projection", "flag", "1: a_hat_4 kept >= a4_min"),
     field("a4_min", "N s/m", "floor of a_hat_4 (A9 divides by it)"),

@@ -17,10 +17,10 @@ class StepKernels(NamedTuple):
     ``sense(args, k, zp, meas4, extra)`` writes the measurement [theta_a rad, theta_a' rad/s,
     theta_p N, theta_p' N/s] and the true extras (:data:`bws_mj.signals.PLANT_EXTRAS`);
     ``advance(args, k, u, z0, z1)`` advances one control period with the torque u [N m]
-    held and the torso moved z0 -> z1 [m]. ``args`` is the plant's one live float array
-    (state and constants, laid out by the plant): one array, not a tuple, because taking
-    arrays out of a tuple at every period costs reference counting that is dearer than a
-    lumped step.
+    held and the torso moved z0 -> z1 [m]. ``args`` is the plant's one live array (state and
+    constants; the lumped plant's is a record, ``lumped.PLANT``): one array, not a tuple,
+    because taking arrays out of a tuple at every period costs reference counting that is
+    dearer than a lumped step.
     """
 
     sense: Any
