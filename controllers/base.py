@@ -41,6 +41,9 @@ class Controller:
     name = "base"
     #: True when the controller adapts estimates of a (Eq. (A11)); they are then logged.
     adaptive = False
+    #: Python attributes of its state between periods (bws_mj.loop.snapshot); its arrays
+    #: are :meth:`state_arrays`.
+    state_attributes: tuple[str, ...] = ()
 
     def __init__(self, params: ParamSet, period_s: float):
         if not (isinstance(period_s, (int, float)) and np.isfinite(period_s) and period_s > 0):
@@ -62,6 +65,12 @@ class Controller:
     def kernel(self) -> ControllerKernel | None:
         """Returns the compiled step that is exactly :meth:`step`, or None (Python only)."""
         return None
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns its state between periods by name, each the live array (a controller with
+        a kernel: the kernel's ``state``; bws_mj.loop.snapshot copies and restores them)."""
+        k = self.kernel()
+        return {"state": k.args[1]} if k is not None and len(k.args) == 2 else {}
 
     def estimate_view(self) -> np.ndarray:
         """Returns the live array (8,) of the estimates that the log records each row."""

@@ -102,6 +102,14 @@ class FallArrestController(Controller):
         self._kp, self._kd = sp.lock_kp_nm_per_rad, sp.lock_kd_nms_per_rad
         self.reset()
 
+    #: Its memory between periods (bws_mj.loop.snapshot): the lock, the learnt gait.
+    state_attributes = ("tripped_at_s", "tripped_by", "phi_lock", "reel_in_rad", "speed_m_per_s",
+                        "gait_speed_m_per_s", "trough_m", "_recent", "_bins", "_t0", "_fast_s")
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns the inner controller's state arrays (``inner.`` before each name)."""
+        return {f"inner.{n}": a for n, a in self.inner.state_arrays().items()}
+
     def estimate_bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Returns the inner controller's estimate bounds."""
         return self.inner.estimate_bounds()

@@ -228,6 +228,10 @@ class LumpedPlant:
     def x(self, value: np.ndarray) -> None:
         self._buf[B_X : B_X + 4] = value
 
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns its state between periods by name: the live x (4,) (bws_mj.loop.snapshot)."""
+        return {"x": self._buf[B_X : B_X + 4]}
+
     def reset(self, zp0: np.ndarray) -> None:
         """Sets the state of :func:`initial_state` for torso motion zp0 (3,)."""
         self.x[:] = initial_state(zp0)

@@ -85,6 +85,7 @@ from bws_mj.plants.mujoco.model import (
     ModelOptions,
     section_layout,
 )
+from bws_mj.plants.mujoco.slots import S_WORK
 from bws_mj.signals import PLANT_STATE, PULLEY_STATE, ROPE_TENSIONS
 
 #: Longest backward-Euler step of the rope's nodes [s] (rope mass; a numerical choice:
@@ -120,6 +121,9 @@ class MujocoPlant:
     """
 
     name = "mujoco"
+    #: Python attributes of its state between periods (bws_mj.loop.snapshot): the period
+    #: index (the noise's counter), whether the period is measured, the torso it measured at.
+    state_attributes = ("_k", "_measured", "_zp")
 
     @staticmethod
     def log_signals_for(**options: Any) -> tuple[str, ...]:
@@ -379,6 +383,11 @@ class MujocoPlant:
         return float((lengths[0] - lengths[1]) / (2 * dz))
 
     # -- plant protocol ------------------------------------------------------------------
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns its own state between periods by name (MuJoCo's state apart, in its data):
+        the live pstate without the compiled steps' scratch (bws_mj.loop.snapshot)."""
+        return {"pstate": self.pstate[:S_WORK]}
+
     def reset(self, zp0: np.ndarray) -> None:
         """Sets phi = 0, motor at rest, rope just taut (F = F' = 0) for torso motion zp0 (3,)."""
         m, d, pc = self.model, self.data, self.pcfg
