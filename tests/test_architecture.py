@@ -21,6 +21,7 @@ LAYERS = {
     "bws_mj.interrupts": (0, "base"),
     "bws_mj.progress": (0, "base"),  # progress lines of long commands
     "bws_mj.runlabel": (0, "base"),  # the name of the run in progress (for its messages)
+    "bws_mj.state": (0, "base"),  # one plant's or controller's state copied and restored
     "bws_mj.scenarios": (1, "scenarios"),
     "bws_mj.plants": (2, "plants"),
     "controllers": (2, "controllers"),

@@ -25,8 +25,10 @@ Time is the loop's t = k T (``time()``), not MuJoCo's sum of substeps.
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
+import mujoco as mj
 import numpy as np
 from dm_control import mujoco
 from dm_control.mujoco import wrapper
@@ -37,6 +39,7 @@ from bws_mj.plants.mujoco.kernels import P_CZ, P_SEED, rope_tension
 from bws_mj.plants.mujoco.model import TORSO_JOINT
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import torso
+from bws_mj.state import from_vector, restore_state, save_state, state_vector
 
 
 class Physics(mujoco.Physics):
@@ -81,8 +84,60 @@ class Physics(mujoco.Physics):
         raise ScenarioError("build the BWS physics with Physics.from_plant(MujocoPlant(...), sv)")
 
     def copy(self, share_model: bool = False) -> Physics:
-        """Refuses: the plant's state (delay, noise counter) lives outside MjData."""
-        raise NotImplementedError("the BWS physics cannot be copied; build another with from_plant")
+        """Returns an independent physics in this one's whole state: a plant built as this
+        one's (parameters, effects, substeps, noise seed), with a copy of this MjModel (the
+        same one where ``share_model``) and its own MjData, this state restored into it
+        (:meth:`get_state`: MuJoCo's, the plant's own, the period's). The same actions on
+        both give the same observations, bit for bit."""
+        src = self._plant
+        eff = {k: v for k, v in src.options.items() if k != "seed"}
+        plant = MujocoPlant(src.params, src.period_s, seed=src.seed, substeps=src.substeps,
+                            scene=src.scene, **eff)
+        plant.model = src.model if share_model else copy.copy(src.model)  # user edits kept
+        plant.data = mj.MjData(plant.model)
+        new = Physics.from_plant(plant, self._sv)
+        new.set_state(self.get_state())
+        new._invalid = self._invalid
+        return new
+
+    # -- the whole state: MuJoCo's, the plant's own, the period's ------------------------
+    def _own_state(self) -> np.ndarray:
+        """Returns the period's state this physics holds: [k, u, noise seed, z_p (3),
+        measurement (4), extras]."""
+        return np.concatenate([[float(self._k), self._u, float(self._plant.pcfg[P_SEED])],
+                               self._zp, self._meas, self._extra])
+
+    def get_state(self, sig: int | None = None) -> np.ndarray:
+        """Returns the whole state as one float array: MuJoCo's (mj_getState, the full
+        physics and the inputs held), the plant's own (delay buffer, rope nodes, slip,
+        highest tension, the period index that counts the noise draws) and the period's
+        (bws_mj.state). ``sig``: MuJoCo's state of those ``mjtState`` bits only (dm_control's
+        meaning; that alone does not restore a run)."""
+        if sig is not None:
+            return super().get_state(sig)
+        return np.concatenate([state_vector(save_state(self._plant)), self._own_state()])
+
+    def set_state(self, physics_state: Any, sig: int | None = None) -> None:
+        """Sets the whole state from :meth:`get_state`'s array (of this physics or one
+        built the same way); refuses an array of another size. ``sig``: MuJoCo's state of
+        those bits only (dm_control's meaning)."""
+        if sig is not None:
+            super().set_state(physics_state, sig)
+            return
+        v = np.asarray(physics_state, dtype=float)
+        template = save_state(self._plant)
+        n_plant = state_vector(template).size
+        n_own = self._own_state().size
+        if v.shape != (n_plant + n_own,):
+            raise ScenarioError(f"a BWS physics state has shape ({n_plant + n_own},); got "
+                                f"{v.shape} (from another plant or from get_state(sig)?)")
+        restore_state(self._plant, from_vector(template, v[:n_plant]))
+        own = v[n_plant:]
+        self._k, self._u = int(own[0]), float(own[1])
+        self.set_noise_seed(int(own[2]))
+        self._zp[:] = own[3:6]
+        self._meas[:] = own[6:10]
+        self._extra[:] = own[10:]
 
     # -- the control period ------------------------------------------------------------
     @property
@@ -143,7 +198,7 @@ class Physics(mujoco.Physics):
     def _sense(self) -> None:
         torso(self._k * self._plant.period_s, self._sv, self._zp)
         self._meas[:] = self._plant.measure(self._zp)
-        self._extra[:] = self._plant.extras()
+        self._extra = self._plant.extras()  # 4, and the sectioned rope its state after them
 
     def reset(self, keyframe_id: int | None = None) -> None:
         """Returns the device to t = 0: phi = 0, motor at rest, rope just taut (the loop's
