@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg
 
 from bws_mj.errors import ScenarioError
+from bws_mj.loop.sampled_map import SampledMap, StateMap, at_rest, sampled_map as linearise
 from bws_mj.params import ParamSet
 from bws_mj.plants.lumped import Discretization, lumped_step, rhs, rhs_task, state_space
 from bws_mj.scenarios import SV_MASK_Z, reference, torso
@@ -435,112 +436,64 @@ def equivalent_continuous(eigenvalues_z: np.ndarray, rate_hz: float) -> np.ndarr
 
 
 # ---- the MuJoCo plant's sampled loop (issue 16: gain sets on the sectioned rope) -----------
-#: Size of the state perturbations of :func:`sampled_map_mujoco` (central differences of the
-#: MuJoCo step around rest, where the rope is two-sided and the map linear), with the
-#: constraint solver run to rounding (tolerance 0). Measured, tendon rope: the radius of
-#: rate_2khz_delay_robust is 0.96096-0.96097 from 1e-9 to 1e-6 (lumped 0.96078) and jumps
-#: to 1.02 at 1e-5, where its torque bound clips; with the default solver tolerance it read
-#: 0.9647 at 1e-9 (the solver's own error). On the sectioned rope the map's eigenvalues are
-#: ill-conditioned: rate_2khz's radius reads 1.2816 / 1.2491 / 1.2469 at 1e-8 / 1e-7 / 1e-6
-#: while the map's entries agree to 7e-4 (analysis/validate/rope_checks marks a radius that
-#: moves by more than 1e-3 between this and 10x this).
+#: Base step of :func:`mujoco_map`'s central differences, in each state entry's own scale
+#: (bws_mj.loop.sampled_map), around rest (the rope two-sided, the map linear; the solver
+#: run to rounding). A torque bound that clips (1e-5 and beyond) ends the linear map.
 MUJOCO_PERTURBATION = 1e-7
 
 
-def sampled_map_mujoco(
-    params: ParamSet,
-    controller: ControllerSpec,
-    rate_hz: float,
-    plant_options: dict | None = None,
-    estimates: np.ndarray | None = None,
-    *,
-    controller_params: ParamSet | None = None,
-    perturbation: float | None = None,
-) -> tuple[np.ndarray, list[str]]:
-    """Returns (J, labels): the one-period map of the sampled closed loop with the MuJoCo
-    plant (:class:`bws_mj.plants.mujoco.plant.MujocoPlant` with ``plant_options``; the rope
-    made two-sided, so that rest is a linear operating point), by central differences.
-
-    The state is MuJoCo's (every joint's position and speed: motor, trolleys, the turning
-    pulleys), the plant's own dynamic state (rope mass: each node's position and speed and
-    the ends the nodes last saw) and the controller's (as :func:`sampled_map`). Each column
-    is one control period run by the plant's own measure/advance, the very code a
-    simulation runs: a pulley's inertia between stiff rope sections, the rope's axial modes
-    and the physics substeps are in it, where the lumped map has none of them.
+def mujoco_state_map(params: ParamSet, controller: ControllerSpec, rate_hz: float,
+                     plant_options: dict | None = None, estimates: np.ndarray | None = None, *,
+                     controller_params: ParamSet | None = None) -> StateMap:
+    """Returns the one-period map (:class:`bws_mj.loop.sampled_map.StateMap`) of the MuJoCo
+    plant with ``plant_options`` (the rope made two-sided, so that rest is a linear
+    operating point) and the controller frozen (:func:`sampled_map`), at rest, between two
+    periods: one period is the plant's own measure/advance and the controller's step.
     ``controller_params`` builds the controller from other parameters than the plant's
-    (e.g. its k_l against a rope of another stiffness). ``perturbation``: the size of the
-    central differences (default MUJOCO_PERTURBATION). With the plant's measurement delay
-    the measurement it holds ([theta_a, theta_a', F, F'] of the previous period) is state too.
-    """
-    from bws_mj.plants.mujoco import kernels as K
+    (e.g. its k_l against a rope of another stiffness)."""
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     dt = 1.0 / rate_hz
-    opts = {**(plant_options or {}), "rope_slack": False}
-    plant = MujocoPlant(params, dt, **opts)
-    m, d = plant.model, plant.data
+    plant = MujocoPlant(params, dt, **{**(plant_options or {}), "rope_slack": False})
+    m = plant.model
     # The ball screw's equality is solved to rounding: a finite solver tolerance would
     # answer tiny perturbations with its own error (MUJOCO_PERTURBATION).
     m.opt.tolerance = 0.0
     m.opt.iterations = max(int(m.opt.iterations), 200)
     ctrl, extra = _frozen_controller(controller, controller_params or params, dt, estimates)
-    plant.reset(np.zeros(3))
-    delayed = plant.pcfg[K.P_DELAY] != 0.0
-    if delayed:  # the held measurement (state below) is the one taken at rest
-        plant.measure(np.zeros(3))
-    base_q, base_v = d.qpos.copy(), d.qvel.copy()
-    base_p = plant.pstate.copy()
-    nseg = int(plant.pcfg[K.P_NSEG])
-    pslots: list[int] = []
-    if delayed:  # measurement delay: the previous period's [theta_a, theta_a', F, F'] is state
-        pslots += list(range(K.S_PREV, K.S_PREV + 4))
-    if nseg > 1:
-        for i in range(3):
-            for j in range(nseg - 1):
-                pslots += [K.S_NODE + i * (K.MAX_SEG - 1) + j,
-                           K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j]
-        # the ends where the nodes last saw them and their rates over that step (S_ENDV):
-        # the segments beside the nodes read both, so both are state
-        pslots += list(range(K.S_ENDS, K.S_ENDS + 5)) + list(range(K.S_ENDV, K.S_ENDV + 5))
-        base_p[K.S_NDUE] = 1.0
-    nq, nv = m.nq, m.nv
-    labels = ([f"qpos{i}" for i in range(nq)] + [f"qvel{i}" for i in range(nv)]
-              + [f"pstate{s}" for s in pslots] + ["theta_ad", "theta_ad_dot_prev"]
-              + [f"ctrl{k}" for k in extra])
-    n = len(labels)
-    ref = np.zeros(3)
-    meas = np.zeros(7)
+    _load_controller_state(ctrl, extra, np.zeros(2 + len(extra)))  # at rest, initialised
+    return at_rest(plant, ctrl)
 
-    def period(z: np.ndarray) -> np.ndarray:
-        plant.reset(np.zeros(3))
-        d.qpos[:] = base_q + z[:nq]
-        d.qvel[:] = base_v + z[nq:nq + nv]
-        plant.pstate[:] = base_p
-        for s, val in zip(pslots, z[nq + nv:nq + nv + len(pslots)]):
-            plant.pstate[s] += val
-        _load_controller_state(ctrl, extra, z[nq + nv + len(pslots):])
-        meas[:4] = plant.measure(np.zeros(3))
-        u = ctrl.step(0.0, meas, ref)
-        plant.advance(u, 0.0, 0.0)
-        out = np.concatenate([d.qpos - base_q, d.qvel - base_v,
-                              plant.pstate[pslots] - base_p[pslots],
-                              _controller_state(ctrl, extra)])
-        return out
 
+def mujoco_map(params: ParamSet, controller: ControllerSpec, rate_hz: float,
+               plant_options: dict | None = None, estimates: np.ndarray | None = None, *,
+               controller_params: ParamSet | None = None, perturbation: float | None = None,
+               check: bool = True) -> SampledMap:
+    """Returns the sampled closed loop's map of :func:`mujoco_state_map` on the state the
+    snapshot holds (MuJoCo's joints, the plant's own state, the controller's), steps scaled
+    to each entry, with its conditioning (``check``; :mod:`bws_mj.loop.sampled_map`).
+    ``perturbation``: the base step (default MUJOCO_PERTURBATION)."""
+    sm = mujoco_state_map(params, controller, rate_hz, plant_options, estimates,
+                          controller_params=controller_params)
     eps = MUJOCO_PERTURBATION if perturbation is None else perturbation
-    J = np.zeros((n, n))
-    for i in range(n):
-        z = np.zeros(n)
-        z[i] = eps
-        J[:, i] = (period(z) - period(-z)) / (2 * eps)
-    return J, labels
+    return linearise(sm, eps, check=check)
+
+
+def sampled_map_mujoco(params: ParamSet, controller: ControllerSpec, rate_hz: float,
+                       plant_options: dict | None = None, estimates: np.ndarray | None = None,
+                       *, controller_params: ParamSet | None = None,
+                       perturbation: float | None = None) -> tuple[np.ndarray, list[str]]:
+    """Returns (J, labels) of :func:`mujoco_map` (without its conditioning check)."""
+    sm = mujoco_map(params, controller, rate_hz, plant_options, estimates,
+                    controller_params=controller_params, perturbation=perturbation, check=False)
+    return sm.J, sm.labels
 
 
 def spectral_radius_mujoco(params: ParamSet, controller: ControllerSpec, rate_hz: float,
                            plant_options: dict | None = None, *,
                            controller_params: ParamSet | None = None,
                            perturbation: float | None = None) -> float:
-    """Returns the spectral radius of :func:`sampled_map_mujoco` (< 1: stable)."""
-    J, _ = sampled_map_mujoco(params, controller, rate_hz, plant_options,
-                              controller_params=controller_params, perturbation=perturbation)
-    return float(np.max(np.abs(np.linalg.eigvals(J))))
+    """Returns the spectral radius of :func:`mujoco_map` (< 1: stable)."""
+    return mujoco_map(params, controller, rate_hz, plant_options,
+                      controller_params=controller_params, perturbation=perturbation,
+                      check=False).radius

@@ -19,13 +19,14 @@ from controllers.fall_arrest import FallArrestController
 
 #: The tendon rope with every effect (friction, rope damping, torque limit, force noise and
 #: quantization, measurement delay, the compliant patient on legs).
-TENDON_ALL = {"friction": True, "rope_damping": True, "torque_limit": True, "force_noise": True,
-                  "force_quantization": True, "measurement_delay": True, "compliant": True, "seed": 3}
+TENDON_ALL = {"friction": True, "rope_damping": True, "torque_limit": True,
+              "force_noise": True, "force_quantization": True, "measurement_delay": True,
+              "compliant": True, "seed": 3}
 #: The sectioned rope with every rope effect and its mass (and the sensor's delay, noise).
 SECTIONED_ALL = {"rope": "sectioned", "rope_law": "fibre", "pulley_inertia": True,
-                     "bearing_friction": True, "capstan_slip": True, "length_stiffness": True,
-                     "rope_mass": True, "permanent_elongation": True, "rope_damping": True,
-                     "force_noise": True, "measurement_delay": True, "seed": 5}
+                 "bearing_friction": True, "capstan_slip": True, "length_stiffness": True,
+                 "rope_mass": True, "permanent_elongation": True, "rope_damping": True,
+                 "force_noise": True, "measurement_delay": True, "seed": 5}
 
 
 def _round_trip(loop: ClosedLoop, save_s: float, run_s: float) -> tuple[np.ndarray, np.ndarray]:

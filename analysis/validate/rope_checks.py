@@ -80,8 +80,9 @@ def gainset_rope_check(*, quick: bool = False, names: list[str] | None = None) -
     return rows
 
 
-#: Perturbation of the second radius that checks the first (stability.MUJOCO_PERTURBATION;
-#: smaller, as at 1e-6 the force-integral sets' torque bound clips at 5 kHz);
+#: Base step of the second radius that checks the first (stability.MUJOCO_PERTURBATION over
+#: bws_mj.loop.sampled_map.CHECK_RATIO; smaller, as at 1e-6 the force-integral sets' torque
+#: bound clips at 5 kHz);
 #: radii farther apart than RADIUS_SPREAD are marked as not a linear map's.
 CHECK_PERTURBATION, RADIUS_SPREAD = 3e-8, 1e-3
 
@@ -89,10 +90,9 @@ CHECK_PERTURBATION, RADIUS_SPREAD = 3e-8, 1e-3
 def _radius(params: ParamSet, spec: st.ControllerSpec, rate: float, opts: dict[str, Any],
             controller_params: ParamSet | None = None) -> tuple[float, float]:
     """Returns (radius, |radius at CHECK_PERTURBATION - radius|) of the MuJoCo sampled map."""
-    r = st.spectral_radius_mujoco(params, spec, rate, opts, controller_params=controller_params)
-    r2 = st.spectral_radius_mujoco(params, spec, rate, opts, controller_params=controller_params,
-                                   perturbation=CHECK_PERTURBATION)
-    return r, abs(r2 - r)
+    sm = st.mujoco_map(params, spec, rate, opts, controller_params=controller_params)
+    assert sm.conditioning["check_step"] == CHECK_PERTURBATION
+    return sm.radius, sm.conditioning["radius_spread"]
 
 
 def _radius_cell(v: dict[str, Any]) -> str:
@@ -135,9 +135,10 @@ def gainset_rope_markdown(rows: list[dict[str, Any]], *, quick: bool = False) ->
     note = (
         f"Each shipped set with its design controller at its design rate. Radius: the sampled "
         f"loop's spectral radius (< 1 stable), lumped (exact ZOH, `bws_mj.stability`) and of the "
-        f"MuJoCo plant linearised at rest by central differences of one control period "
-        f"(`stability.sampled_map_mujoco`: every joint, the turning pulleys' inertia and the rope "
-        f"nodes in it; the rope two-sided there). Max error: a closed-loop MuJoCo run, constant "
+        f"MuJoCo plant linearised at rest by central differences of one control period on the "
+        f"state a snapshot holds, each entry's step scaled to it (`stability.mujoco_map`: every "
+        f"joint, the turning pulleys' inertia and the rope nodes in it; the rope two-sided "
+        f"there). Max error: a closed-loop MuJoCo run, constant "
         f"300 N with partial compensation, {sc.duration_s:g} s, error from {sc.window_start_s:g} s; "
         f"\"grows\": it completed with an error above the set force (the rope slackening). "
         f"A radius marked ? changed by more than {RADIUS_SPREAD:g} with the perturbation "

@@ -3,9 +3,9 @@
 What a run carries from one control period to the next, and so what a snapshot copies:
 
 - MuJoCo's state, for a plant with ``model``/``data`` (``mujoco.mj_getState`` with
-  :func:`bws_mj.state.mj_state_spec`: the full physics, time, positions, speeds, actuator states, the
-  solver's warm start, the mocap bodies, and the inputs held, ``ctrl`` and the applied
-  forces); after ``mj_setState`` an ``mj_forward`` recomputes what MuJoCo derives from it
+  :func:`bws_mj.state.mj_state_spec`: the full physics, time, positions, speeds, actuator
+  states, the solver's warm start, the mocap bodies, and the inputs held, ``ctrl`` and the
+  applied forces); after ``mj_setState`` an ``mj_forward`` recomputes what MuJoCo derives from it
   (it writes nothing of the state);
 - the plant's own state: its ``state_arrays()`` (name -> the live array: the lumped
   plant's x; the MuJoCo plant's pstate without its scratch: delay buffer, rope nodes,
