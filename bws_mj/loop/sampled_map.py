@@ -15,13 +15,14 @@ is one control period run by the plant's own ``measure``/``advance`` and the con
 The steps are scaled to each entry: a first map with one step for all
 (TODO_PARAM_BALANCE_STEP) is balanced (``scipy.linalg.matrix_balance``: D such that
 D^-1 J D has rows and columns of like size), and the map is taken again with h_i = eps d_i
-(d normalised to a geometric mean of 1). A single step for entries of units and sizes 1e7 apart (a pulley's angle and
-the controller's derivative memory) leaves a map whose dominant eigenvalue is
-ill-conditioned in those coordinates (condition 8e7 for rate_2khz on the sectioned rope
-with turning pulleys; about 5 in the balanced ones): its radius then moves by 0.03 with the
-step. The conditioning reported (:class:`SampledMap`): the radius at ``eps`` and at
-``eps / CHECK_RATIO`` and their difference, the condition number of the balanced map, and
-that of its dominant eigenvalue (1 / |y^H x| of unit left and right eigenvectors).
+(d normalised to a geometric mean of 1). A single step for entries of units and sizes 1e7
+apart (a pulley's angle and the controller's derivative memory) leaves a map whose
+dominant eigenvalue is ill-conditioned in those coordinates (condition 8e7 for rate_2khz on
+the sectioned rope with turning pulleys; about 5 in the balanced ones): its radius then
+moves by 0.03 with the step. The conditioning reported (:class:`SampledMap`): the radius
+at ``eps`` and at ``eps / CHECK_RATIO`` and their difference, the condition number of the
+balanced map, and that of its dominant eigenvalue (1 / |y^H x| of unit left and right
+eigenvectors).
 
 MuJoCo's own finite-difference transition (``mujoco.mjd_transitionFD``) does not serve
 here: it linearises one physics step with ``ctrl`` as its input, while one control period
