@@ -146,10 +146,11 @@ class StateMap:
             J[:, i] = (self.period(self.x0 + dx) - self.period(self.x0 - dx)) / (2 * steps[i])
         return J
 
-    def drop_inert(self, eps: float) -> None:
+    def drop_inert(self, eps: float) -> np.ndarray:
         """Leaves out the entries that are no state of the map: one period leaves them as they
         were (row e_i: a counter, a flag, a frozen estimate), or they feed no other entry and
-        are forgotten or held (column zero off the diagonal, J_ii 0 or 1)."""
+        are forgotten or held (column zero off the diagonal, J_ii 0 or 1). Returns the map of
+        one step ``eps`` for every entry on the entries kept."""
         J = self.jacobian(np.full(len(self.entries), eps))
         keep = []
         for i in range(len(self.entries)):
@@ -163,6 +164,7 @@ class StateMap:
                 keep.append(i)
         self.entries = [self.entries[i] for i in keep]
         self.x0 = self.x0[keep]
+        return J[np.ix_(keep, keep)]
 
 
 def at_rest(plant: Any, controller: Any) -> StateMap:
@@ -208,8 +210,7 @@ def sampled_map(state_map: StateMap, eps: float, *, check: bool = True) -> Sampl
     docstring; d from a first map of TODO_PARAM_BALANCE_STEP for every entry), and with
     ``check`` its conditioning (a second map at eps / CHECK_RATIO)."""
     h0 = TODO_PARAM_BALANCE_STEP
-    state_map.drop_inert(h0)
-    steps = balanced_steps(state_map.jacobian(np.full(len(state_map.entries), h0)), eps)
+    steps = balanced_steps(state_map.drop_inert(h0), eps)
     J = state_map.jacobian(steps)
     scaled = np.diag(1.0 / steps) @ J @ np.diag(steps)
     radius, cond_lam = dominant_condition(scaled)
