@@ -20,6 +20,17 @@ from typing import Any
 import numpy as np
 
 
+def floats(a: np.ndarray) -> np.ndarray:
+    """Returns a flat float64 view of a state array: a float array, or a record array
+    (numpy structured dtype) whose fields are all float64 (scalars or subarrays)."""
+    if not a.flags.c_contiguous:
+        raise ValueError(f"a state array must be C-contiguous (a live view): {a.dtype}{a.shape}")
+    flat = a.reshape(-1)
+    if a.dtype.names is None:
+        return flat
+    return flat.view(np.float64)
+
+
 def _mujoco_pair(obj: Any) -> tuple[Any, Any] | None:
     """Returns (model, data) where ``obj`` holds a MuJoCo model and data, else None (and no
     MuJoCo import for a plant without)."""
@@ -128,7 +139,7 @@ def state_vector(saved: StateCopy) -> np.ndarray:
     """Returns the copy as one flat float array: MuJoCo's state, each array (by name), then
     each attribute (numbers, booleans and arrays only)."""
     parts = [] if saved.mujoco is None else [saved.mujoco]
-    parts += [np.asarray(saved.arrays[n], float).ravel() for n in sorted(saved.arrays)]
+    parts += [floats(saved.arrays[n]).astype(float) for n in sorted(saved.arrays)]
     for name in sorted(saved.attributes):
         v = saved.attributes[name]
         if not isinstance(v, (bool, int, float, np.ndarray, np.number)):
@@ -156,7 +167,10 @@ def from_vector(template: StateCopy, vector: np.ndarray) -> StateCopy:
     arrays = {}
     for name in sorted(template.arrays):
         a = template.arrays[name]
-        arrays[name] = take(a.size).reshape(a.shape).astype(a.dtype)
+        out = np.empty_like(a)
+        flat = floats(out)
+        flat[:] = take(flat.size)
+        arrays[name] = out
     attrs: dict[str, Any] = {}
     for name in sorted(template.attributes):
         t = template.attributes[name]

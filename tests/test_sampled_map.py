@@ -64,3 +64,38 @@ def test_counters_flags_and_frozen_estimates_are_no_state():
     ctrl = [lab for lab in m.labels if lab.startswith("controller.")]
     assert ctrl[:2] == ["controller.state[0]", "controller.state[1]"]  # theta_ad and its rate
     assert len(ctrl) == 3  # and the force integral; a_hat (frozen) and the flag are not state
+
+
+class _Records:
+    """A state held in a record array (numpy structured dtype, shape (1,)), as the plants'
+    and controllers' state records: x (1) and v (3), one period x' = x/2 + v_0, v' = 0.9 v."""
+
+    def __init__(self):
+        self.rec = np.zeros(1, dtype=[("x", np.float64), ("v", np.float64, (3,))])
+        self.rec["v"] = 1.0
+
+    def state_arrays(self):
+        return {"rec": self.rec}
+
+    def step(self):
+        r = self.rec[0]
+        r["x"] = 0.5 * r["x"] + r["v"][0]
+        r["v"] = 0.9 * r["v"]
+
+
+def test_record_arrays_are_state_too():
+    from bws_mj.loop.sampled_map import StateMap
+    from bws_mj.state import from_vector, restore_state, save_state, state_vector
+
+    obj, other = _Records(), _Records()
+    saved = save_state(obj)
+    obj.step()
+    restore_state(obj, saved)
+    assert np.array_equal(obj.rec, other.rec)
+    vec = state_vector(saved)
+    assert vec.tolist() == [0.0, 1.0, 1.0, 1.0]
+    assert np.array_equal(from_vector(saved, vec).arrays["rec"], saved.arrays["rec"])
+    sm = StateMap(obj, _Records(), lambda p, c: p.step())
+    m = sampled_map(sm, 1e-6, check=False)
+    assert len(m.labels) == 4  # the other object's state is held: no state of the map
+    assert m.radius == pytest.approx(0.9, abs=1e-9)

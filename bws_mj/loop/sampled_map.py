@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from bws_mj.state import StateCopy, restore_state, save_state
+from bws_mj.state import StateCopy, floats, restore_state, save_state
 
 #: The second map of the conditioning check takes steps this many times smaller (numerical
 #: choice: 1e-7 against 3e-8, the pair of the gain-set table). A number for [ParamSet].
@@ -105,7 +105,7 @@ class StateMap:
         entries = []
         for owner, obj in (("plant", plant), ("controller", controller)):
             for name, a in {**_mj_fields(obj), **self._arrays(obj)}.items():
-                entries += [Entry(owner, name, i) for i in range(np.asarray(a).size)]
+                entries += [Entry(owner, name, i) for i in range(floats(a).size)]
         self.all_entries = entries
         self.entries = entries
         self.x0 = self.values()
@@ -122,7 +122,7 @@ class StateMap:
     def values(self, entries: list[Entry] | None = None) -> np.ndarray:
         """Returns the entries' values now."""
         live = {o: self._live(o) for o in ("plant", "controller")}
-        return np.array([np.asarray(live[e.owner][e.field]).reshape(-1)[e.index]
+        return np.array([floats(live[e.owner][e.field])[e.index]
                          for e in (self.entries if entries is None else entries)])
 
     def period(self, x: np.ndarray) -> np.ndarray:
@@ -132,7 +132,7 @@ class StateMap:
             restore_state(obj, base)
         live = {o: self._live(o) for o in ("plant", "controller")}
         for e, v in zip(self.entries, x):
-            live[e.owner][e.field].reshape(-1)[e.index] = v
+            floats(live[e.owner][e.field])[e.index] = v
         self._step(self.plant, self.controller)
         return self.values()
 
