@@ -74,12 +74,6 @@ class Controller:
         """Returns the compiled step that is exactly :meth:`step`, or None (Python only)."""
         return None
 
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """Returns its state between periods by name, each the live array (a controller with
-        a kernel: the kernel's ``state``; bws_mj.loop.snapshot copies and restores them)."""
-        k = self.kernel()
-        return {"state": k.args[1]} if k is not None and len(k.args) == 2 else {}
-
     def estimate_view(self) -> np.ndarray:
         """Returns the live array (8,) of the estimates that the log records each row."""
         return np.zeros(len(ESTIMATES))

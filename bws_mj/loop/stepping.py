@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from bws_mj.errors import ScenarioError
-from bws_mj.loop.period import G_ROW0, N_COLS, N_STATE_COLS, new_signals
+from bws_mj.loop.period import GROUP_AT, N_COLS, N_STATE_COLS, new_signals
 from bws_mj.loop.simulate import DEFAULT_LOG_RATE_HZ, _driver, default_rate_hz
 from bws_mj.loop.snapshot import RunSnapshot, restore_state, save_state
 from bws_mj.loop.verdict import verdict_accumulator
@@ -90,7 +90,7 @@ class ClosedLoop:
         row0 = -(-k0 // self.log_every)  # the first row at or after k0
         rows = (k1 - 1) // self.log_every + 1 - row0
         log = np.full((max(rows, 0), self._width), np.nan)
-        self.sig[G_ROW0] = row0
+        self.sig[GROUP_AT.log_row0] = row0
         div = self._chunk(self.sv, self.sig, self.dt, k0, k1, log, self.log_every, self.acc,
                           self.win0, self.win1)
         k_end = k1 if div < 0 else div + 1

@@ -91,8 +91,8 @@ def _span(params: ParamSet, run: Any, window: tuple[float, float],
     win0, win1 = window
     if run["n"] > 0:
         return (True, [float(win0), float(min(win1, t_end))], run["n"], run["sat_window"],
-                run["est_window"], f"of the evaluation window t = {float(win0):g}-"
-                f"{float(min(win1, t_end)):g} s")
+                run["est_window"],
+                f"of the evaluation window t = {float(win0):g}-{float(min(win1, t_end)):g} s")
     start = float(params.verdict.start_s)
     return (False, [start, float(t_end)], run["n_after"], run["sat_after"], run["est_after"],
             f"of t = {start:g}-{float(t_end):g} s (the run ended before the evaluation window)")

@@ -242,10 +242,6 @@ class LumpedPlant:
         """Returns the live state: the record (1,) of x and the torso height last measured."""
         return {"state": self._rec["state"]}
 
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """Returns its state between periods by name: the live x (4,) (bws_mj.loop.snapshot)."""
-        return {"x": self._buf[B_X : B_X + 4]}
-
     def reset(self, zp0: np.ndarray) -> None:
         """Sets the state of :func:`initial_state` for torso motion zp0 (3,)."""
         self.x[:] = initial_state(zp0)
