@@ -472,7 +472,7 @@ def sampled_map_mujoco(
     central differences (default MUJOCO_PERTURBATION). With the plant's measurement delay
     the measurement it holds ([theta_a, theta_a', F, F'] of the previous period) is state too.
     """
-    from bws_mj.plants.mujoco import kernels as K
+    from bws_mj.plants.mujoco import records as R
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     dt = 1.0 / rate_hz
@@ -485,27 +485,29 @@ def sampled_map_mujoco(
     m.opt.iterations = max(int(m.opt.iterations), 200)
     ctrl, extra = _frozen_controller(controller, controller_params or params, dt, estimates)
     plant.reset(np.zeros(3))
-    delayed = plant.pcfg[K.P_DELAY] != 0.0
+    delayed = plant.config[0]["delay"] != 0.0
     if delayed:  # the held measurement (state below) is the one taken at rest
         plant.measure(np.zeros(3))
     base_q, base_v = d.qpos.copy(), d.qvel.copy()
-    base_p = plant.pstate.copy()
-    nseg = int(plant.pcfg[K.P_NSEG])
+    pflat = R.flat(plant.state)  # the plant's own state as one live vector
+    base_p = pflat.copy()
+    nseg = int(plant.config[0]["rope"]["nseg"])
     pslots: list[int] = []
     if delayed:  # measurement delay: the previous period's [theta_a, theta_a', F, F'] is state
-        pslots += list(range(K.S_PREV, K.S_PREV + 4))
+        pslots += R.flat_slots("prev")
     if nseg > 1:
         for i in range(3):
             for j in range(nseg - 1):
-                pslots += [K.S_NODE + i * (K.MAX_SEG - 1) + j,
-                           K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j]
-        # the ends where the nodes last saw them and their rates over that step (S_ENDV):
+                pslots += [R.flat_index("rope.node_x", (i, j)),
+                           R.flat_index("rope.node_v", (i, j))]
+        # the ends where the nodes last saw them and their rates over that step:
         # the segments beside the nodes read both, so both are state
-        pslots += list(range(K.S_ENDS, K.S_ENDS + 5)) + list(range(K.S_ENDV, K.S_ENDV + 5))
-        base_p[K.S_NDUE] = 1.0
+        pslots += [s for f in ("ends", "feeds", "end_rates", "feed_rates")
+                   for s in R.flat_slots("rope." + f)]
+        base_p[R.flat_index("rope.due")] = 1.0
     nq, nv = m.nq, m.nv
     labels = ([f"qpos{i}" for i in range(nq)] + [f"qvel{i}" for i in range(nv)]
-              + [f"pstate{s}" for s in pslots] + ["theta_ad", "theta_ad_dot_prev"]
+              + [f"state{s}" for s in pslots] + ["theta_ad", "theta_ad_dot_prev"]
               + [f"ctrl{k}" for k in extra])
     n = len(labels)
     ref = np.zeros(3)
@@ -515,15 +517,15 @@ def sampled_map_mujoco(
         plant.reset(np.zeros(3))
         d.qpos[:] = base_q + z[:nq]
         d.qvel[:] = base_v + z[nq:nq + nv]
-        plant.pstate[:] = base_p
+        pflat[:] = base_p
         for s, val in zip(pslots, z[nq + nv:nq + nv + len(pslots)]):
-            plant.pstate[s] += val
+            pflat[s] += val
         _load_controller_state(ctrl, extra, z[nq + nv + len(pslots):])
         meas[:4] = plant.measure(np.zeros(3))
         u = ctrl.step(0.0, meas, ref)
         plant.advance(u, 0.0, 0.0)
         out = np.concatenate([d.qpos - base_q, d.qvel - base_v,
-                              plant.pstate[pslots] - base_p[pslots],
+                              pflat[pslots] - base_p[pslots],
                               _controller_state(ctrl, extra)])
         return out
 

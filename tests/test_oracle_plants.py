@@ -2,7 +2,7 @@
 
 The lumped plant on an O(1) device (r, masses and stiffnesses near 1, so that no term hides
 behind r = 8e-4 m/rad), measured with the torso away from 0; the MuJoCo plant's kernels on
-synthetic ``pcfg``/``pstate`` arrays (no model needed), each branch at inputs that decide it;
+synthetic configuration and state records (records.CONFIG, records.STATE) (no model needed), each branch at inputs that decide it;
 the capstan slip over each pulley on its own.
 """
 
@@ -15,7 +15,7 @@ import pytest
 
 from bws_mj.params.paper import DeviceParams
 from bws_mj.plants import lumped
-from bws_mj.plants.mujoco import kernels as K, rope_nodes as RN, rope_sections as RS, slots as SL
+from bws_mj.plants.mujoco import kernels as K, records as R, rope_nodes as RN, rope_sections as RS
 
 # -- the lumped plant -----------------------------------------------------------------------
 
@@ -123,16 +123,35 @@ def test_kernels_are_refused_for_a_subclass_that_redefines_a_step():
 
 # -- the MuJoCo plant's kernels on synthetic arrays ---------------------------------------
 
-def _pcfg(**slots):
-    pc = np.zeros(K.PCFG_SIZE)
-    pc[K.P_KL], pc[K.P_L0], pc[K.P_TLIM], pc[K.P_R] = 2.0, 1.0, np.inf, 0.5
-    pc[K.I_ROPE], pc[K.I_QMOTOR], pc[K.I_VMOTOR] = 1, 2, 3
-    pc[K.I_QX1], pc[K.I_QXW], pc[K.I_QTORSO], pc[K.I_VTORSO], pc[K.I_MOCAPZ] = 4, 5, 6, 6, 2
-    pc[K.I_ACT_SERVO], pc[K.I_ACT_DAMP], pc[K.I_ACT_LEG] = 0, -1, -1
-    pc[K.P_FALL_T] = -1.0
-    for name, v in slots.items():
-        pc[getattr(SL, name)] = v
+def _pcfg(**fields):
+    """Returns a configuration record with the fields given by path ("rope.lu": [...])."""
+    pc = R.new(R.CONFIG)[0]
+    pc["kl"], pc["l0"], pc["torque_limit"], pc["r"] = 2.0, 1.0, np.inf, 0.5
+    pc["adr"]["rope"], pc["adr"]["q_motor"], pc["adr"]["v_motor"] = 1, 2, 3
+    pc["adr"]["q_x1"], pc["adr"]["q_xw"], pc["adr"]["q_torso"], pc["adr"]["v_torso"], pc["adr"]["mocap_z"] = 4, 5, 6, 6, 2
+    pc["adr"]["act_servo"], pc["adr"]["act_damp"], pc["adr"]["act_leg"] = 0, -1, -1
+    pc["fall_t"] = -1.0
+    for path, v in fields.items():
+        *outer, last = path.split("__")
+        rec = pc
+        for o in outer:
+            rec = rec[o]
+        rec[last] = v
     return pc
+
+
+def _state():
+    """Returns a zeroed state record (records.STATE)."""
+    return R.new(R.STATE)[0]
+
+
+def _copy(rec):
+    """Returns a copy of a record (its own memory)."""
+    return np.array([rec], dtype=rec.dtype)[0]
+
+
+#: The plant's scratch (records.W_ROWS x W_COLS): not state, any values in between.
+WORK = np.zeros((R.W_ROWS, R.W_COLS))
 
 
 def _arrays():
@@ -145,7 +164,7 @@ def _arrays():
 
 @pytest.mark.parametrize("slack", [0.0, 1.0])
 def test_rope_tension_taut_slack_and_never_pushing(slack):
-    pc = _pcfg(P_BL=0.5, P_SLACK=slack)
+    pc = _pcfg(bl=0.5, slack=slack)
     assert K.rope_tension(pc, 1.25, 0.3) == pytest.approx((2.0 * 0.25 + 0.5 * 0.3, 2.0 * 0.3))
     f, df = K.rope_tension(pc, 0.75, 0.3)  # shorter than L0
     if slack:
@@ -158,12 +177,12 @@ def test_rope_tension_taut_slack_and_never_pushing(slack):
 
 @pytest.mark.parametrize("gear", [0.0, 1.0])
 def test_measurement_reads_the_motor_and_the_rope(gear):
-    pc = _pcfg(P_GEAR=gear, P_CZ=-1.0)
-    pst = np.zeros(K.PST_SIZE)
+    pc = _pcfg(gear=gear, cz=-1.0)
+    pst = _state()
     qpos, qvel, tl, tv = _arrays()
     out = np.zeros(4)
     zp = np.array([0.0, 0.2, 0.0])
-    K.plant_measure(pc, pst, qpos, qvel, tl, tv, zp, 0, out)
+    K.plant_measure(pc, pst, WORK, qpos, qvel, tl, tv, zp, 0, out)
     scale = 0.5 if gear else 1.0  # a gear screw's joint is trolley 1: theta = x / r
     rate = 0.3 + (-1.0) * 0.2  # L' + dL/dz z'
     np.testing.assert_allclose(out, [0.9 / scale, -0.6 / scale, 2.0 * 0.25, 2.0 * rate],
@@ -173,77 +192,77 @@ def test_measurement_reads_the_motor_and_the_rope(gear):
 def test_measurement_noise_quantization_and_one_period_delay():
     qpos, qvel, tl, tv = _arrays()
     zp = np.zeros(3)
-    pc = _pcfg(P_NOISE=0.3, P_SEED=7)
+    pc = _pcfg(noise_std=0.3, seed=7)
     out = np.zeros(4)
-    K.plant_measure(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl, tv, zp, 5, out)
+    K.plant_measure(pc, _state(), WORK, qpos, qvel, tl, tv, zp, 5, out)
     assert out[2] == pytest.approx(0.5 + 0.3 * K.gauss(7, 5), rel=1e-15)
-    pc = _pcfg(P_QUANT=0.2)
+    pc = _pcfg(quantum=0.2)
     tl2 = tl.copy()
     for length, want in ((1.27, 0.6), (1.24, 0.4), (1.2, 0.4)):  # F = 0.54, 0.48, 0.4
         tl2[1] = length
-        K.plant_measure(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl2, tv, zp, 0, out)
+        K.plant_measure(pc, _state(), WORK, qpos, qvel, tl2, tv, zp, 0, out)
         assert out[2] == pytest.approx(want, abs=1e-12)
-    pc = _pcfg(P_DELAY=1.0)
-    pst = np.zeros(K.PST_SIZE)
-    K.plant_measure(pc, pst, qpos, qvel, tl, tv, zp, 0, out)
+    pc = _pcfg(delay=1.0)
+    pst = _state()
+    K.plant_measure(pc, pst, WORK, qpos, qvel, tl, tv, zp, 0, out)
     first = out.copy()
     np.testing.assert_allclose(first, [0.9, -0.6, 0.5, 0.6])  # nothing held yet: the current one
     tl2[1], q2 = 1.5, qpos.copy()
     q2[2] = 1.4
-    K.plant_measure(pc, pst, q2, qvel, tl2, tv, zp, 1, out)
+    K.plant_measure(pc, pst, WORK, q2, qvel, tl2, tv, zp, 1, out)
     np.testing.assert_array_equal(out, first)  # the previous period's
-    K.plant_measure(pc, pst, q2, qvel, tl2, tv, zp, 2, out)
+    K.plant_measure(pc, pst, WORK, q2, qvel, tl2, tv, zp, 2, out)
     np.testing.assert_allclose(out, [1.4, -0.6, 1.0, 0.6])
 
 
 def test_forces_clip_the_torque_both_ways():
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(P_TLIM=0.8)
+    pc = _pcfg(torque_limit=0.8)
     ctrl = np.zeros(4)
     for u, want in ((0.5, 0.5), (2.0, 0.8), (-2.0, -0.8), (-0.3, -0.3)):
-        K.plant_forces(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl, tv, ctrl, u, 0.0, 0.0, 0.0, 0.0)
+        K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv, ctrl, u, 0.0, 0.0, 0.0, 0.0)
         assert ctrl[0] == want
 
 
 @pytest.mark.parametrize("slack", [0.0, 1.0])
 def test_forces_rope_damping_only_while_taut_and_never_pushing(slack):
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(P_BL=0.5, P_SLACK=slack, I_ACT_DAMP=1, P_CZ=-1.0)
+    pc = _pcfg(bl=0.5, slack=slack, adr__act_damp=1, cz=-1.0)
     ctrl = np.zeros(4)
-    K.plant_forces(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.2, 0.0, 0.0)
+    K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.2, 0.0, 0.0)
     assert ctrl[1] == pytest.approx(-0.5 * (0.3 - 0.2))  # taut: -b_l L'
     tv2 = tv.copy()
     tv2[1] = -3.0  # b_l L' = -1.5 would outpull the elastic 0.5 N
-    K.plant_forces(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl, tv2, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
+    K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv2, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert ctrl[1] == pytest.approx(0.5 if slack else 1.5)
     tl2 = tl.copy()
     tl2[1] = 0.9  # shorter than L0
-    K.plant_forces(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl2, tv, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
+    K.plant_forces(pc, _state(), WORK, qpos, qvel, tl2, tv, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
     assert ctrl[1] == (0.0 if slack else pytest.approx(-0.5 * 0.3))
 
 
 def test_forces_leg_force_and_the_fall():
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(I_ACT_LEG=2, P_MT=3.0, P_G=9.0, P_FNOM=5.0, P_KLEG=7.0, P_BLEG=0.5,
-               P_FALL_T=1.0, P_FALL_DUR=0.5, P_FALL_FRAC=0.2)
+    pc = _pcfg(adr__act_leg=2, torso_mass=3.0, g=9.0, f_nom=5.0, k_leg=7.0, b_leg=0.5,
+               fall_t=1.0, fall_dur=0.5, fall_frac=0.2)
     ctrl = np.zeros(4)
     zc, zd, zdd = 0.5, -0.1, 2.0
     leg = 3.0 * (9.0 + zdd) - 5.0 + 7.0 * (zc - 0.33) + 0.5 * (zd - 0.44)
     for t, factor in ((0.5, 1.0), (1.0, 1.0), (1.25, 1.0 - 0.5 * 0.8), (3.0, 0.2)):
-        K.plant_forces(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl, tv, ctrl, 0.0, zc, zd, zdd, t)
+        K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv, ctrl, 0.0, zc, zd, zdd, t)
         assert ctrl[2] == pytest.approx(leg * factor, rel=1e-12), t
-    pc[K.P_FALL_T] = -1.0  # no fall
-    K.plant_forces(pc, np.zeros(K.PST_SIZE), qpos, qvel, tl, tv, ctrl, 0.0, zc, zd, zdd, 3.0)
+    pc["fall_t"] = -1.0  # no fall
+    K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv, ctrl, 0.0, zc, zd, zdd, 3.0)
     assert ctrl[2] == pytest.approx(leg, rel=1e-12)
 
 
 @pytest.mark.parametrize("compliant", [0.0, 1.0])
 def test_extras_read_the_torso_trolleys_and_rope(compliant):
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(P_COMPLIANT=compliant, P_ZNOM=0.125)
+    pc = _pcfg(compliant=compliant, z_nom=0.125)
     mocap = np.array([0.0, 0.0, 0.625])
     extra = np.zeros(4)
-    K.plant_extras(pc, np.zeros(K.PST_SIZE), qpos, qvel, mocap, tl, tv, np.zeros(3), extra)
+    K.plant_extras(pc, _state(), qpos, qvel, mocap, tl, tv, np.zeros(3), extra)
     np.testing.assert_allclose(extra, [0.33 if compliant else 0.5, 0.11, 0.22, 0.5])
 
 
@@ -254,12 +273,12 @@ EA = 1000.0
 
 def _rope(stretch, cap_m, cap_f):
     """A sectioned rope of 1 m sections, no rope mass, pulleys on hinges at angle 0, each
-    section stretched as given (T_i = EA stretch_i); returns (pcfg, pstate, the arrays)."""
-    pc = _pcfg(P_SECT=1.0, P_PULLEYS=1.0, P_NSEG=1.0, P_EA=EA, P_LU0=1.0, P_LU1=1.0, P_LU2=1.0,
-               P_RPM=0.05, P_RPF=0.05, I_TSPAN0=0, I_TSPAN1=1, I_TSPAN2=2, I_QPM=0, I_QPF=1,
-               I_VPM=0, I_VPF=1, P_CAPM=cap_m, P_CAPF=cap_f, P_SLACK=1.0)
+    section stretched as given (T_i = EA stretch_i); returns (config, state, the arrays)."""
+    pc = _pcfg(rope__on=1.0, rope__pulleys=1.0, rope__nseg=1, rope__ea=EA, rope__lu=1.0,
+               rope__radius=0.05, adr__span=[0, 1, 2], adr__q_pulley=[0, 1],
+               adr__v_pulley=[0, 1], rope__capstan=[cap_m, cap_f], slack=1.0)
     tl = 1.0 + np.asarray(stretch, float)
-    return pc, np.zeros(K.PST_SIZE), np.zeros(8), np.zeros(8), tl, np.zeros(3)
+    return pc, _state(), np.zeros(8), np.zeros(8), tl, np.zeros(3)
 
 
 def _tensions(pc, pst, qpos, qvel, tl, tv):
@@ -291,7 +310,7 @@ def test_each_pulley_slips_until_the_capstan_limit(j, towards):
     else:
         stretch[a] = hi
     pc, pst, qpos, qvel, tl, tv = _rope(stretch, E if j == 0 else 0.0, E if j == 1 else 0.0)
-    RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
+    RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
     tens = _tensions(pc, pst, qpos, qvel, tl, tv)
     ta, tb = tens[a], tens[b]
     if towards == "harness":
@@ -300,16 +319,16 @@ def test_each_pulley_slips_until_the_capstan_limit(j, towards):
     else:
         assert ta == pytest.approx(E * tb, rel=1e-12)
         d = -(EA * hi - E * EA * lo) / (EA + E * EA)
-    assert pst[K.S_SLIP + j] == pytest.approx(d, rel=1e-12)
-    assert pst[K.S_SLIP + 1 - j] == 0.0
+    assert pst["slip"][j] == pytest.approx(d, rel=1e-12)
+    assert pst["slip"][1 - j] == 0.0
 
 
 @pytest.mark.parametrize("j", [0, 1])
 def test_a_pulley_within_its_limit_does_not_slip(j):
     pc, pst, qpos, qvel, tl, tv = _rope([0.01, 0.015, 0.02], 2.0 if j == 0 else 0.0,
                                         2.0 if j == 1 else 0.0)
-    RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
-    assert pst[K.S_SLIP] == 0.0 and pst[K.S_SLIP + 1] == 0.0
+    RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
+    assert pst["slip"][0] == 0.0 and pst["slip"][1] == 0.0
 
 
 @pytest.mark.parametrize("j", [0, 1])
@@ -321,16 +340,16 @@ def test_a_slack_side_grips_nothing(j):
     stretch = [0.01, 0.01, 0.01]
     stretch[a], stretch[b] = -0.02, 0.05
     pc, pst, qpos, qvel, tl, tv = _rope(stretch, E if j == 0 else 0.0, E if j == 1 else 0.0)
-    RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
+    RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
     d0 = 0.02
     d = d0 + (EA * 0.05 - EA * d0) / (EA + E * EA)
-    assert pst[K.S_SLIP + j] == pytest.approx(d, rel=1e-12)
+    assert pst["slip"][j] == pytest.approx(d, rel=1e-12)
     tens = _tensions(pc, pst, qpos, qvel, tl, tv)
     assert tens[b] == pytest.approx(E * tens[a], rel=1e-12)
     stretch[b] = 0.01  # b's 10 N taken up before a's slack is
     pc, pst, qpos, qvel, tl, tv = _rope(stretch, E if j == 0 else 0.0, E if j == 1 else 0.0)
-    RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
-    assert pst[K.S_SLIP + j] == pytest.approx(0.01, rel=1e-12)
+    RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
+    assert pst["slip"][j] == pytest.approx(0.01, rel=1e-12)
     assert _tensions(pc, pst, qpos, qvel, tl, tv)[b] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -338,12 +357,12 @@ def test_both_pulleys_at_once_end_within_their_limits():
     """One call makes a few sweeps over both pulleys (they share section 1); a physics step
     calls it once, so the steps of a held rope carry it to both limits."""
     pc, pst, qpos, qvel, tl, tv = _rope([0.01, 0.03, 0.09], 1.5, 1.5)
-    RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
+    RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
     t0, t1, t2 = _tensions(pc, pst, qpos, qvel, tl, tv)
-    assert pst[K.S_SLIP] > 0.0 and pst[K.S_SLIP + 1] > 0.0
+    assert pst["slip"][0] > 0.0 and pst["slip"][1] > 0.0
     assert t1 / t0 < 3.0 and t2 / t1 < 3.0  # from 3 and 3
     for _ in range(30):
-        RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
+        RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
     t0, t1, t2 = _tensions(pc, pst, qpos, qvel, tl, tv)
     assert t1 == pytest.approx(1.5 * t0, rel=1e-9) and t2 == pytest.approx(1.5 * t1, rel=1e-9)
     # slip moves rope between sections, never makes or takes any
@@ -352,10 +371,10 @@ def test_both_pulleys_at_once_end_within_their_limits():
 
 def test_unstretched_total_counts_permanent_elongation_per_section():
     pc, pst, qpos, *_ = _rope([0.01, 0.01, 0.01], 0.0, 0.0)
-    pc[K.P_LU0], pc[K.P_LU1], pc[K.P_LU2] = 1.0, 2.0, 4.0
-    pc[K.P_PERM] = 0.01
-    pst[K.S_THIST], pst[K.S_THIST + 1], pst[K.S_THIST + 2] = 1.0, 2.0, 3.0
-    pst[K.S_SLIP], pst[K.S_SLIP + 1] = 0.1, 0.2
+    pc["rope"]["lu"][0], pc["rope"]["lu"][1], pc["rope"]["lu"][2] = 1.0, 2.0, 4.0
+    pc["rope"]["perm"] = 0.01
+    pst["t_hist"][0], pst["t_hist"][1], pst["t_hist"][2] = 1.0, 2.0, 3.0
+    pst["slip"][0], pst["slip"][1] = 0.1, 0.2
     qpos[0], qpos[1] = 1.0, 2.0  # feeds r theta = 0.05, 0.1
     sm, sf = 0.05 + 0.1, 0.1 + 0.2
     want = (1.0 - sm) * 1.01 + (2.0 + sm - sf) * 1.02 + (4.0 + sf) * 1.03
@@ -367,10 +386,10 @@ def test_sectioned_forces_pull_each_run_and_turn_each_pulley():
     tension (a positive motor force lengthens), each pulley's hinge motor turns with
     r (T_harness side - T_drum side)."""
     pc, pst, qpos, qvel, tl, tv = _rope([0.01, 0.05, 0.03], 0.0, 0.0)
-    pc[SL.I_ACT_SEC0], pc[SL.I_ACT_SEC1], pc[SL.I_ACT_SEC2] = 1, 2, 3
-    pc[SL.I_ACT_PM], pc[SL.I_ACT_PF] = 4, 5
+    pc["adr"]["act_section"][0], pc["adr"]["act_section"][1], pc["adr"]["act_section"][2] = 1, 2, 3
+    pc["adr"]["act_pulley"][0], pc["adr"]["act_pulley"][1] = 4, 5
     ctrl = np.zeros(6)
-    K.plant_forces(pc, pst, qpos, qvel, tl, tv, ctrl, 0.25, 0.0, 0.0, 0.0, 0.0)
+    K.plant_forces(pc, pst, WORK, qpos, qvel, tl, tv, ctrl, 0.25, 0.0, 0.0, 0.0, 0.0)
     np.testing.assert_allclose(ctrl, [0.25, -10.0, -50.0, -30.0, 0.05 * (50.0 - 10.0),
                                       0.05 * (30.0 - 50.0)], rtol=1e-12)
 
@@ -379,20 +398,20 @@ def test_sectioned_forces_advance_each_mean_and_highest_tension():
     """The fibre law's mean tension per section: T_mean += (h / tau) (T - T_mean), and the
     highest mean tension seen, per section."""
     pc, pst, qpos, qvel, tl, tv = _rope([0.01, 0.05, 0.03], 0.0, 0.0)
-    pc[K.P_FIBRE], pc[K.P_FA], pc[K.P_FB] = 1.0, EA, 0.0  # EA = A + B T_mean = EA
-    pc[K.P_H], pc[K.P_TAUM] = 0.01, 0.04
-    pst[K.S_TMEAN : K.S_TMEAN + 3] = [20.0, 20.0, 20.0]
-    pst[K.S_THIST : K.S_THIST + 3] = [15.0, 40.0, 25.0]
-    K.plant_forces(pc, pst, qpos, qvel, tl, tv, np.zeros(6), 0.0, 0.0, 0.0, 0.0, 0.0)
+    pc["rope"]["fibre"], pc["rope"]["fa"], pc["rope"]["fb"] = 1.0, EA, 0.0  # EA = A + B T_mean = EA
+    pc["rope"]["h"], pc["rope"]["tau_mean"] = 0.01, 0.04
+    pst["t_mean"] = [20.0, 20.0, 20.0]
+    pst["t_hist"] = [15.0, 40.0, 25.0]
+    K.plant_forces(pc, pst, WORK, qpos, qvel, tl, tv, np.zeros(6), 0.0, 0.0, 0.0, 0.0, 0.0)
     want = 20.0 + 0.25 * (np.array([10.0, 50.0, 30.0]) - 20.0)
-    np.testing.assert_allclose(pst[K.S_TMEAN : K.S_TMEAN + 3], want, rtol=1e-12)
-    np.testing.assert_allclose(pst[K.S_THIST : K.S_THIST + 3], np.maximum(want, [15, 40, 25]))
+    np.testing.assert_allclose(pst["t_mean"], want, rtol=1e-12)
+    np.testing.assert_allclose(pst["t_hist"], np.maximum(want, [15, 40, 25]))
     # Permanent elongation alone needs the means too; neither law on: they stay.
     for fibre, perm, moves in ((0.0, 1e-6, True), (0.0, 0.0, False)):
-        pc[K.P_FIBRE], pc[K.P_PERM] = fibre, perm
-        pst[K.S_TMEAN : K.S_TMEAN + 3] = 20.0
-        K.plant_forces(pc, pst, qpos, qvel, tl, tv, np.zeros(6), 0.0, 0.0, 0.0, 0.0, 0.0)
-        assert np.any(pst[K.S_TMEAN : K.S_TMEAN + 3] != 20.0) == moves
+        pc["rope"]["fibre"], pc["rope"]["perm"] = fibre, perm
+        pst["t_mean"] = 20.0
+        K.plant_forces(pc, pst, WORK, qpos, qvel, tl, tv, np.zeros(6), 0.0, 0.0, 0.0, 0.0, 0.0)
+        assert np.any(pst["t_mean"] != 20.0) == moves
 
 
 def test_sectioned_measurement_and_state_are_the_harness_sections():
@@ -400,7 +419,7 @@ def test_sectioned_measurement_and_state_are_the_harness_sections():
     tv[:] = [0.1, -0.2, 0.3]
     qpos[0], qpos[1], qvel[0], qvel[1] = 0.1, 0.2, 2.0, -3.0
     out = np.zeros(4)
-    K.plant_measure(pc, pst, qpos, qvel, tl, tv, np.zeros(3), 0, out)
+    K.plant_measure(pc, pst, WORK, qpos, qvel, tl, tv, np.zeros(3), 0, out)
     t2 = EA * (0.03 - 0.05 * 0.2)  # the fixed pulley's feed r theta enters section 2
     assert out[2] == pytest.approx(t2, rel=1e-12)
     assert out[3] == pytest.approx(EA * (0.3 - 0.05 * -3.0), rel=1e-12)  # and its rate
@@ -417,11 +436,11 @@ def test_sectioned_forces_with_massless_pulleys_and_one_capstan():
     summed stretch, on every run and no pulley motor; with one pulley's capstan alone on,
     the step slips that pulley before it applies the tensions."""
     pc, pst, qpos, qvel, tl, tv = _rope([0.01, 0.05, 0.03], 0.0, 0.0)
-    pc[K.P_PULLEYS] = 0.0
-    pc[SL.I_ACT_SEC0], pc[SL.I_ACT_SEC1], pc[SL.I_ACT_SEC2] = 1, 2, 3
-    pc[SL.I_ACT_PM], pc[SL.I_ACT_PF] = 4, 5
+    pc["rope"]["pulleys"] = 0.0
+    pc["adr"]["act_section"][0], pc["adr"]["act_section"][1], pc["adr"]["act_section"][2] = 1, 2, 3
+    pc["adr"]["act_pulley"][0], pc["adr"]["act_pulley"][1] = 4, 5
     ctrl = np.zeros(6)
-    K.plant_forces(pc, pst, qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
+    K.plant_forces(pc, pst, WORK, qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
     t = EA / 3.0 * 0.09
     np.testing.assert_allclose(ctrl, [0.0, -t, -t, -t, 0.0, 0.0], rtol=1e-12)
     for j in (0, 1):
@@ -429,8 +448,8 @@ def test_sectioned_forces_with_massless_pulleys_and_one_capstan():
         stretch[j + 1] = 0.05  # the harness side of pulley j pulls 5 times its drum side
         pc, pst, qpos, qvel, tl, tv = _rope(stretch, 2.0 if j == 0 else 0.0,
                                             2.0 if j == 1 else 0.0)
-        K.plant_forces(pc, pst, qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
-        assert pst[K.S_SLIP + j] > 0.0 and pst[K.S_SLIP + 1 - j] == 0.0
+        K.plant_forces(pc, pst, WORK, qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.0, 0.0, 0.0)
+        assert pst["slip"][j] > 0.0 and pst["slip"][1 - j] == 0.0
 
 
 @pytest.mark.parametrize("pulleys", [0.0, 1.0])
@@ -440,9 +459,9 @@ def test_rope_force_with_rope_mass_is_the_harness_segment(pulleys):
     rate (turning pulleys) or the whole rope's, EA / sum(L_i), times all runs' rates."""
     s = np.array([0.01, 0.02, 0.04])
     pc, pst, qpos, qvel, tl, tv = _rope(s, 0.0, 0.0)
-    pc[K.P_NSEG], pc[K.P_PULLEYS], pc[K.P_CZ] = 2.0, pulleys, -1.0
+    pc["rope"]["nseg"], pc["rope"]["pulleys"], pc["cz"] = 2.0, pulleys, -1.0
     for i in range(3):
-        pst[K.S_NODE + i * (K.MAX_SEG - 1)] = tl[i] / 2  # node 0 of section i
+        pst["rope"]["node_x"][i, 0] = tl[i] / 2  # node 0 of section i
     tv[:] = [0.1, -0.2, 0.3]
     qvel[1] = -3.0
     zd = 0.05
@@ -457,7 +476,7 @@ def test_rope_force_with_rope_mass_is_the_harness_segment(pulleys):
     else:
         assert df == pytest.approx(EA / 3.0 * (0.1 - 0.2 + 0.3 - zd), rel=1e-12)
     tl[2] = 1.0 - 0.01  # the harness run slack: no force, no rate
-    pst[K.S_NODE + 2 * (K.MAX_SEG - 1)] = tl[2] / 2
+    pst["rope"]["node_x"][2, 0] = tl[2] / 2
     f, df = K.rope_force(pc, pst, qpos, qvel, tl, tv, zd)
     assert f == 0.0 and df == 0.0
 
@@ -479,8 +498,8 @@ def test_permanent_elongation_lengthens_each_section_by_its_highest_mean_tension
     """L_i (1 + eps_p T_hist,i): the section's stretch less its permanent elongation (the
     stiffness stays EA / L_i while the length-dependent stiffness is off)."""
     pc, pst, qpos, qvel, tl, tv = _rope([0.03, 0.05, 0.04], 0.0, 0.0)
-    pc[K.P_PERM] = 1e-4
-    pst[K.S_THIST : K.S_THIST + 3] = [10.0, 20.0, 30.0]
+    pc["rope"]["perm"] = 1e-4
+    pst["t_hist"] = [10.0, 20.0, 30.0]
     want = EA * (np.array([0.03, 0.05, 0.04]) - 1e-4 * np.array([10.0, 20.0, 30.0]))
     np.testing.assert_allclose(_tensions(pc, pst, qpos, qvel, tl, tv), want, rtol=1e-12)
 
@@ -490,12 +509,11 @@ def test_rope_mass_with_massless_pulleys_joins_the_segments_at_each_pulley():
     one tension, their series stiffness times their summed stretch (and rate)."""
     s = np.array([0.01, 0.02, 0.04])
     pc, pst, qpos, qvel, tl, tv = _rope(s, 0.0, 0.0)
-    pc[K.P_NSEG], pc[K.P_PULLEYS] = 2.0, 0.0
+    pc["rope"]["nseg"], pc["rope"]["pulleys"] = 2.0, 0.0
     for i in range(3):
-        pst[K.S_NODE + i * (K.MAX_SEG - 1)] = tl[i] / 2
-    pst[K.S_ENDV : K.S_ENDV + 3] = [0.1, -0.2, 0.3]  # the ends' rates with rope mass
-    nodev = K.S_NODE + K.NODE_SLOTS  # the nodes' speeds (S_NODEV)
-    pst[nodev + (K.MAX_SEG - 1)], pst[nodev + 2 * (K.MAX_SEG - 1)] = 0.05, 0.07
+        pst["rope"]["node_x"][i, 0] = tl[i] / 2
+    pst["rope"]["end_rates"] = [0.1, -0.2, 0.3]  # the ends' rates with rope mass
+    pst["rope"]["node_v"][1, 0], pst["rope"]["node_v"][2, 0] = 0.05, 0.07  # the nodes' speeds
     segt, segr, segk, sege = (np.zeros(6) for _ in range(4))
     RS._all_segments(pc, pst, qpos, qvel, tl, tv, 0.0, 1.0, segt, segr, segk, sege)
     k = 2 * EA  # half a section; two in series: EA
@@ -516,10 +534,10 @@ def test_a_frictionless_pulley_slips_to_equal_tensions():
         stretch[j + 1] = 0.03
         pc, pst, qpos, qvel, tl, tv = _rope(stretch, 1.0 if j == 0 else 0.0,
                                             1.0 if j == 1 else 0.0)
-        RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
+        RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
         tens = _tensions(pc, pst, qpos, qvel, tl, tv)
         assert tens[j] == pytest.approx(tens[j + 1], rel=1e-12) == 20.0
-        assert pst[K.S_SLIP + j] == pytest.approx(0.01, rel=1e-12)
+        assert pst["slip"][j] == pytest.approx(0.01, rel=1e-12)
 
 
 def test_a_slack_side_takes_up_its_slack_then_grips():
@@ -527,8 +545,8 @@ def test_a_slack_side_takes_up_its_slack_then_grips():
     its slack, then T_b = E T_a."""
     E = 2.0
     pc, pst, qpos, qvel, tl, tv = _rope([-0.02, 0.0205, 0.01], E, 0.0)
-    RS.capstan_slip(pc, pst, qpos, qvel, tl, tv, 0.0)
-    assert pst[K.S_SLIP] == pytest.approx(0.02 + 0.5 / (EA + E * EA), rel=1e-12)
+    RS.capstan_slip(pc, pst, WORK, qpos, qvel, tl, tv, 0.0)
+    assert pst["slip"][0] == pytest.approx(0.02 + 0.5 / (EA + E * EA), rel=1e-12)
 
 
 def test_a_measurement_with_rope_mass_first_moves_the_nodes_on():
@@ -537,18 +555,18 @@ def test_a_measurement_with_rope_mass_first_moves_the_nodes_on():
     catching them up by hand, then reading the force), not before."""
     s = np.array([0.01, 0.02, 0.04])
     pc, pst, qpos, qvel, tl, tv = _rope(s, 0.0, 0.0)
-    pc[K.P_NSEG], pc[K.P_PULLEYS] = 2.0, 0.0  # massless pulleys
-    pc[K.P_H], pc[K.P_RSUB], pc[K.P_RHOA] = 1e-3, 1.0, 0.05
+    pc["rope"]["nseg"], pc["rope"]["pulleys"] = 2.0, 0.0  # massless pulleys
+    pc["rope"]["h"], pc["rope"]["rsub"], pc["rope"]["rho_a"] = 1e-3, 1.0, 0.05
     for i in range(3):
-        pst[K.S_NODE + i * (K.MAX_SEG - 1)] = (tl[i] - 0.004) / 2
-        pst[K.S_ENDS + i] = tl[i] - 0.004  # where the ends were: 4 mm shorter
-    pst[K.S_NDUE] = 1.0
-    by_hand = pst.copy()
-    RN.rope_nodes_catch_up(pc, by_hand, qpos, qvel, tl, tv, 0.0)
-    moved = by_hand[K.S_NODE : K.S_NODE + K.NODE_SLOTS] != pst[K.S_NODE : K.S_NODE + K.NODE_SLOTS]
+        pst["rope"]["node_x"][i, 0] = (tl[i] - 0.004) / 2
+        pst["rope"]["ends"][i] = tl[i] - 0.004  # where the ends were: 4 mm shorter
+    pst["rope"]["due"] = 1.0
+    by_hand = _copy(pst)
+    RN.rope_nodes_catch_up(pc, by_hand, WORK, qpos, qvel, tl, tv, 0.0)
+    moved = by_hand["rope"]["node_x"] != pst["rope"]["node_x"]
     assert moved.any()
     want = K.rope_force(pc, by_hand, qpos, qvel, tl, tv, 0.0)
-    stale = K.rope_force(pc, pst.copy(), qpos, qvel, tl, tv, 0.0)
+    stale = K.rope_force(pc, _copy(pst), qpos, qvel, tl, tv, 0.0)
     out = np.zeros(4)
-    K.plant_measure(pc, pst, qpos, qvel, tl, tv, np.zeros(3), 0, out)
+    K.plant_measure(pc, pst, WORK, qpos, qvel, tl, tv, np.zeros(3), 0, out)
     assert (out[2], out[3]) == want and out[2] != stale[0]

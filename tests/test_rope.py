@@ -15,7 +15,6 @@ import pytest
 from bws_mj.errors import ParameterError, ScenarioError
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
-from bws_mj.plants.mujoco import kernels as K
 from bws_mj.plants.mujoco.model import ROPE_SPANS, ModelOptions, build_model
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import Scenario
@@ -143,7 +142,7 @@ def test_capstan_slip_begins_at_exp_mu_theta():
             d.qvel[dof] = 0.0
         pl.measure(np.array([v * t0, v, 0.0]))
         tens = pl.section_tensions_n()
-        rows.append((tens[1], tens[2], pl.pstate[K.S_SLIP + 1]))
+        rows.append((tens[1], tens[2], pl.state[0]["slip"][1]))
         pl.advance(0.0, v * t0, v * t1)
     r = np.array(rows)
     limit = math.exp(mu * math.pi / 2)
@@ -176,17 +175,17 @@ def test_static_stretch_of_each_section_is_t_l_over_ea():
         d.qpos[q] = val
         d.qvel[dof] = 0.0
     pl.measure(np.zeros(3))
-    pc = pl.pcfg
+    pc = pl.config[0]
     tens = pl.section_tensions_n()
-    ea = pc[K.P_EA]
+    ea = pc["rope"]["ea"]
     np.testing.assert_allclose(tens, P.device.rope_stiffness_n_per_m * 2 * x_w, rtol=0.01)
-    sm = pc[K.P_RPM] * d.qpos[int(pc[K.I_QPM])]
-    sf = pc[K.P_RPF] * d.qpos[int(pc[K.I_QPF])]
-    unstretched = (pc[K.P_LU0] - sm, pc[K.P_LU1] + sm - sf, pc[K.P_LU2] + sf)
+    sm = pc["rope"]["radius"][0] * d.qpos[int(pc["adr"]["q_pulley"][0])]
+    sf = pc["rope"]["radius"][1] * d.qpos[int(pc["adr"]["q_pulley"][1])]
+    unstretched = (pc["rope"]["lu"][0] - sm, pc["rope"]["lu"][1] + sm - sf, pc["rope"]["lu"][2] + sf)
     for i, span in enumerate(ROPE_SPANS):
-        path = d.ten_length[m.tendon(span).id] + pc[K.P_ARC0 + i]
+        path = d.ten_length[m.tendon(span).id] + pc["rope"]["arc"][i]
         stretch = path - unstretched[i]
-        assert stretch == pytest.approx(tens[i] * pc[K.P_LU0 + i] / ea, rel=0.01)
+        assert stretch == pytest.approx(tens[i] * pc["rope"]["lu"][i] / ea, rel=0.01)
 
 
 def test_fibre_law_small_signal_stiffness_is_a_plus_b_t_mean():
@@ -204,7 +203,7 @@ def test_fibre_law_small_signal_stiffness_is_a_plus_b_t_mean():
         d.qpos[qx] = x0 * min(1.0, t / 0.05) + (amp * math.sin(2 * math.pi * f * t) if t > 0.2 else 0.0)
         d.qvel[:] = 0.0
         pl.measure(np.zeros(3))
-        rows.append((t, 2.0 * d.qpos[qx], pl.rope_force_n(), pl.pstate[K.S_TMEAN + 2]))
+        rows.append((t, 2.0 * d.qpos[qx], pl.rope_force_n(), pl.state[0]["t_mean"][2]))
         pl.advance(0.0, 0.0, 0.0)
     r = np.array(rows)
     late = r[:, 0] > 0.3
@@ -214,7 +213,7 @@ def test_fibre_law_small_signal_stiffness_is_a_plus_b_t_mean():
     a, b = p.rope.fibre_ab()
     t_mean = r[late, 3].mean()
     assert b * t_mean > 0.1 * a
-    assert slope == pytest.approx((a + b * t_mean) / pl.pcfg[K.P_LU0:K.P_LU0 + 3].sum(), rel=0.01)
+    assert slope == pytest.approx((a + b * t_mean) / pl.config[0]["rope"]["lu"].sum(), rel=0.01)
 
 
 def test_permanent_elongation_follows_the_highest_mean_tension():
@@ -236,7 +235,7 @@ def test_permanent_elongation_follows_the_highest_mean_tension():
     for t in tensions:
         mean += a * (t - mean)
         hist = max(hist, mean)
-    l0 = pl.pcfg[K.P_LU0:K.P_LU0 + 3].sum()
+    l0 = pl.config[0]["rope"]["lu"].sum()
     eps = p.rope.permanent_strain_at_mbs * hist / p.rope.mbs_n
     assert eps * l0 > 1e-4  # a visible 0.1 mm
     k_l = P.device.rope_stiffness_n_per_m

@@ -13,7 +13,6 @@ import pytest
 from bws_mj.loop import BASE_COLUMNS, LOG_COLUMNS, simulate
 from bws_mj.mcap import read_timeseries as read_mcap
 from bws_mj.params import load_params
-from bws_mj.plants.mujoco import kernels as K
 from bws_mj.plants.mujoco.model import PULLEYS, ROPE_SECTIONS
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.results import read_timeseries
@@ -61,7 +60,7 @@ class PythonPath:
     def extras(self):
         pl, d = self.plant, self.plant.data
         pulleys = [v for q, dof in self.hinges for v in (d.qpos[q], d.qvel[dof])]
-        return np.array([*pl.extras()[:4], *pl.section_tensions_n(), *pulleys, pl.pcfg[K.P_L0]])
+        return np.array([*pl.extras()[:4], *pl.section_tensions_n(), *pulleys, pl.config[0]["l0"]])
 
 
 def test_names_match_the_model_and_the_tendon_rope_logs_nothing_new():
@@ -95,7 +94,7 @@ def test_compiled_rope_columns_equal_the_plants_own_state():
     assert np.ptp(fast["pulley_fixed_angle_rad"]) > 1e-3
     assert np.max(np.abs(fast["rope_tension_drum_moving_N"] - fast["force_N"])) > 0.01
     # No slip, no permanent elongation: the unstretched length is L0 throughout.
-    l0 = MujocoPlant(G, 1 / RATE, **PULLEY_OPTS).pcfg[K.P_L0]
+    l0 = MujocoPlant(G, 1 / RATE, **PULLEY_OPTS).config[0]["l0"]
     np.testing.assert_allclose(fast["rope_unstretched_length_m"], l0, rtol=1e-14)
 
 
@@ -104,10 +103,10 @@ def test_unstretched_length_grows_with_permanent_elongation():
     r = simulate(G, SC, CTL, plant=pl, control_rate_hz=RATE, progress=False)
     assert r.columns == BASE_COLUMNS + TENSIONS + ("rope_unstretched_length_m",)
     lu = r["rope_unstretched_length_m"]
-    assert lu[0] == pytest.approx(pl.pcfg[K.P_L0], rel=1e-15)
+    assert lu[0] == pytest.approx(pl.config[0]["l0"], rel=1e-15)
     assert np.all(np.diff(lu) >= 0.0) and lu[-1] > lu[0]
-    pc, ps = pl.pcfg, pl.pstate  # the last row is the last period's state before its advance
-    want = sum(pc[K.P_LU0 + i] * (1.0 + pc[K.P_PERM] * ps[K.S_THIST + i]) for i in range(3))
+    pc, ps = pl.config[0], pl.state[0]  # the last row is the last period's state before its advance
+    want = sum(pc["rope"]["lu"][i] * (1.0 + pc["rope"]["perm"] * ps["t_hist"][i]) for i in range(3))
     assert lu[-1] == pytest.approx(want, rel=1e-6)
     t = r["rope_tension_drum_moving_N"]
     np.testing.assert_array_equal(t, r["rope_tension_moving_fixed_N"])  # massless pulleys

@@ -19,7 +19,7 @@ from scipy.optimize import brentq
 from bws_mj.errors import ParameterError
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
-from bws_mj.plants.mujoco import kernels as K, rope_nodes, rope_sections
+from bws_mj.plants.mujoco import rope_nodes, rope_sections
 from bws_mj.plants.mujoco.model import ModelOptions, build_model
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import Scenario
@@ -37,7 +37,7 @@ def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6,
     (their backward-Euler steps)."""
     rho_a = P.rope.linear_density_kg_m()
     probe = MujocoPlant(P, 5e-4, **MASS, pulley_inertia=True)
-    length = probe.pcfg[K.P_LU2]
+    length = probe.config[0]["rope"]["lu"][2]
     mass = rho_a * length / ratio
     p = P.replace({
         "rope": {"mass_segments": segments},
@@ -61,7 +61,7 @@ def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6,
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
     mujoco.mj_tendon(m, d)
-    rope_nodes.init_rope_nodes(pl.pcfg, pl.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0)
+    rope_nodes.init_rope_nodes(pl.config[0], pl.state[0], d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0)
     z = []
     for _ in range(int(0.05 / h)):
         pl.measure(np.zeros(3))
@@ -75,7 +75,7 @@ def _first_mode_hz(segments: int, ratio: float, h: float = 2e-6,
     spec = np.abs(np.fft.rfft(z * np.hanning(len(z)), pad))
     f = np.fft.rfftfreq(pad, h)
     measured = float(f[1 + np.argmax(spec[1:])])
-    c = math.sqrt(pl.pcfg[K.P_EA] / rho_a)
+    c = math.sqrt(pl.config[0]["rope"]["ea"] / rho_a)
     return measured, _beta(ratio) * c / length / (2 * math.pi)
 
 
@@ -102,17 +102,17 @@ def test_first_axial_mode_with_backward_euler_nodes(ratio):
 def _chain_energy(pl: MujocoPlant) -> float:
     """Returns the rope nodes' kinetic energy, the segments' elastic energy and the nodes'
     potential energy in gravity [J] (ends held)."""
-    pc, ps, d = pl.pcfg, pl.pstate, pl.data
-    n = int(pc[K.P_NSEG])
+    pc, ps, d = pl.config[0], pl.state[0], pl.data
+    n = int(pc["rope"]["nseg"])
     t, r, k, e = (np.zeros(3 * n) for _ in range(4))
     rope_sections._all_segments(pc, ps, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0, 1.0, t, r, k, e)
     energy = 0.5 * float(np.sum(k * e * e))
     for i in range(3):
-        mass = pc[K.P_RHOA] * pc[K.P_LU0 + i] / n
+        mass = pc["rope"]["rho_a"] * pc["rope"]["lu"][i] / n
         for j in range(n - 1):
-            x = ps[K.S_NODE + i * (K.MAX_SEG - 1) + j]
-            v = ps[K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j]
-            energy += 0.5 * mass * v * v - mass * pc[K.P_GS0 + i] * x
+            x = ps["rope"]["node_x"][i, j]
+            v = ps["rope"]["node_v"][i, j]
+            energy += 0.5 * mass * v * v - mass * pc["rope"]["g_along"][i] * x
     return energy
 
 
@@ -126,11 +126,11 @@ def test_backward_euler_nodes_never_gain_energy():
     held = [(m.jnt_qposadr[m.joint(n).id], m.jnt_dofadr[m.joint(n).id])
             for n in ("xw", "x1", "motor", "pulley_fixed_turn", "pulley_moving_turn", "torso_z")]
     q0 = [float(d.qpos[q]) for q, _ in held]
-    n = int(pl.pcfg[K.P_NSEG])
+    n = int(pl.config[0]["rope"]["nseg"])
     for i in range(3):
         for j in range(n - 1):
-            pl.pstate[K.S_NODE + i * (K.MAX_SEG - 1) + j] += 2e-5 * (-1) ** j
-            pl.pstate[K.S_NODE + K.NODE_SLOTS + i * (K.MAX_SEG - 1) + j] = 0.05 * (j + 1)
+            pl.state[0]["rope"]["node_x"][i, j] += 2e-5 * (-1) ** j
+            pl.state[0]["rope"]["node_v"][i, j] = 0.05 * (j + 1)
     energy = []
     for _ in range(400):
         pl.measure(np.zeros(3))
@@ -209,7 +209,7 @@ def test_slack_segments_carry_nothing_and_no_warnings(capfd, damping):
         d.qpos[qx] = 2e-4 - 2.2e-3 * min(max((k - 1000) / 400, 0.0), 1.0)  # 5.5 cm/s back
         d.qvel[:] = 0.0
         y = pl.measure(np.zeros(3))
-        rope_sections._all_segments(pl.pcfg, pl.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0,
+        rope_sections._all_segments(pl.config[0], pl.state[0], d.qpos, d.qvel, d.ten_length, d.ten_velocity, 0.0,
                         1.0, t, r, k_, e)
         slack_read += int(np.any(t[e <= 0.0] != 0.0))
         worst_push = min(worst_push, float(t.min()))
@@ -228,7 +228,7 @@ def test_end_masses_ride_on_trolley_2():
     mass = build_model(P, options=ModelOptions(rope="sectioned", visual=False, rope_mass=True))
     pl = MujocoPlant(P, 5e-5, **MASS)
     n = P.rope.mass_segments
-    extra = P.rope.linear_density_kg_m() * (pl.pcfg[K.P_LU0] + pl.pcfg[K.P_LU1]) / (2 * n)
+    extra = P.rope.linear_density_kg_m() * (pl.config[0]["rope"]["lu"][0] + pl.config[0]["rope"]["lu"][1]) / (2 * n)
     b = base.body("trolley2").id
     assert mass.body_mass[b] - base.body_mass[b] == pytest.approx(extra, rel=1e-9)
 

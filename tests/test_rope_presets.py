@@ -130,14 +130,13 @@ def test_a_preset_changes_the_sectioned_rope(tmp_path):
     """The plant's rope and pulleys follow the preset: EA (k_l L0 for table1, the rope's own
     dynamic EA otherwise) and the wheels' inertia (the solid disc, or the sheave's)."""
     from bws_mj.plants.mujoco.plant import MujocoPlant
-    from bws_mj.plants.mujoco.slots import P_EA, P_L0
 
     p = load_params("rate_5khz")
     poly_p = p.replace({"rope": {"preset": "polyester-6mm"}})
     base = MujocoPlant(p, 2e-4, rope="sectioned", pulley_inertia=True)
     poly = MujocoPlant(poly_p, 2e-4, rope="sectioned", pulley_inertia=True)
-    assert base.pcfg[P_EA] == pytest.approx(1.0e6 * base.pcfg[P_L0], rel=1e-12)
-    assert poly.pcfg[P_EA] == pytest.approx(poly_p.rope.axial_stiffness_n, rel=1e-12)
+    assert base.config[0]["rope"]["ea"] == pytest.approx(1.0e6 * base.config[0]["l0"], rel=1e-12)
+    assert poly.config[0]["rope"]["ea"] == pytest.approx(poly_p.rope.axial_stiffness_n, rel=1e-12)
     for plant, rope in ((base, p.rope), (poly, poly_p.rope)):
         wheel = plant.model.body("pulley_moving_wheel").id
         assert plant.model.body_inertia[wheel, 1] == pytest.approx(

@@ -23,33 +23,43 @@ from numba.extending import intrinsic
 from bws_mj.errors import ScenarioError
 from bws_mj.loop.drivers import make_loop
 from bws_mj.loop.period import G_ZP, G_ZP1, views
-from bws_mj.plants.mujoco.kernels import (
-    I_MOCAPZ,
-    P_COMPLIANT,
-    P_NSUB,
-    P_ZNOM,
-    S_DIV,
-    S_J,
-    S_K,
-    S_K1,
-    S_KDIV,
-    S_U,
-    S_Z0,
-    S_Z1,
-    S_ZD,
-    S_ZDD,
-    S_ZP,
-)
+from bws_mj.plants.mujoco.records import CONFIG, STATE
 from bws_mj.scenarios import torso
 
-# ---- run parameters (float array shared with the callback) -------------------------------
-R_DT, R_WIN0, R_WIN1, R_LOG_EVERY = range(4)
+# ---- the loop's own records (shared with the callback) ------------------------------------
+#: The chunk's run parameters: fixed while it runs.
+RUN = np.dtype([("dt", np.float64), ("win0", np.float64), ("win1", np.float64),
+                ("log_every", np.int64)], align=True)
+#: The loop's place in the run: its counters and what the callback holds over a period.
+PLACE = np.dtype([
+    ("k", np.int64), ("j", np.int64), ("k_end", np.int64), ("diverged", np.int64),
+    ("k_div", np.int64), ("z0", np.float64), ("z1", np.float64), ("zd", np.float64),
+    ("zdd", np.float64), ("u", np.float64), ("zp", np.float64, (3,)),
+], align=True)
+#: Each field's meaning and unit (tests/test_mujoco_records.py ties each to its field).
+DOCS = {
+    "dt": "control period T [s]",
+    "win0": "start of the metrics window [s]",
+    "win1": "end of the metrics window [s]",
+    "log_every": "periods per logged row",
+    "k": "current control period k",
+    "j": "physics substep j within the period",
+    "k_end": "the period the chunk ends before",
+    "diverged": "1: the run diverged",
+    "k_div": "the period it diverged in",
+    "z0": "torso z_p(t) of the period [m]",
+    "z1": "torso z_p(t + T) [m]",
+    "zd": "torso z_p'(t) [m/s]",
+    "zdd": "torso z_p''(t) [m/s^2]",
+    "u": "torque held over the period [N m]",
+    "zp": "torso motion [z_p m, z_p' m/s, z_p'' m/s^2] at the next period's start",
+}
 
 
 @numba.njit(cache=True)
 def hold_advance(plant, k, u, z0, z1):  # pragma: no cover - compiled
     """Advances nothing: in the MuJoCo driver ``mj_step`` advances the plant; the callback
-    holds u and moves the torso over the substeps (``pstate``)."""
+    holds u and moves the torso over the substeps (its :data:`PLACE` record)."""
 
 
 def make_callback_body(loop: Any, forces: Any) -> Any:
@@ -61,44 +71,44 @@ def make_callback_body(loop: Any, forces: Any) -> Any:
     writes the actuator inputs and moves the kinematic torso for the next physics step.
     """
 
-    def body(ctl, out, est, sv, sig, log, acc, pcfg, pstate, run, qpos, qvel, ctrl, ten_length,
-             ten_velocity, mocap_pos):  # pragma: no cover - compiled
-        if pstate[S_DIV] != 0.0 or pstate[S_K] >= pstate[S_K1]:
+    def body(ctl, out, est, sv, sig, log, acc, pc, ps, work, run, at, qpos, qvel, ctrl,
+             ten_length, ten_velocity, mocap_pos):  # pragma: no cover - compiled
+        if at.diverged != 0 or at.k >= at.k_end:
             return
-        nsub = int(pcfg[P_NSUB])
-        j = int(pstate[S_J])
-        dt = run[R_DT]
-        k = int(pstate[S_K])
+        nsub = pc.substeps
+        j = at.j
+        dt = run.dt
+        k = at.k
         if j == 0:
-            plant = (pcfg, pstate, qpos, qvel, ten_length, ten_velocity, mocap_pos)
-            if loop(plant, ctl, out, est, sv, sig, dt, k, k + 1, log, int(run[R_LOG_EVERY]), acc,
-                    run[R_WIN0], run[R_WIN1]) >= 0:
-                pstate[S_DIV] = 1.0
-                pstate[S_KDIV] = k
+            plant = (pc, ps, work, qpos, qvel, ten_length, ten_velocity, mocap_pos)
+            if loop(plant, ctl, out, est, sv, sig, dt, k, k + 1, log, run.log_every, acc,
+                    run.win0, run.win1) >= 0:
+                at.diverged = 1
+                at.k_div = k
                 return
-            pstate[S_Z0] = sig[G_ZP]
-            pstate[S_Z1] = sig[G_ZP1]
-            pstate[S_ZD] = sig[G_ZP + 1]
-            pstate[S_ZDD] = sig[G_ZP + 2]
-            pstate[S_U] = out[0]  # the torque the period computed (torque_Nm)
-        z0 = pstate[S_Z0]
-        z1 = pstate[S_Z1]
+            at.z0 = sig[G_ZP]
+            at.z1 = sig[G_ZP1]
+            at.zd = sig[G_ZP + 1]
+            at.zdd = sig[G_ZP + 2]
+            at.u = out[0]  # the torque the period computed (torque_Nm)
+        z0 = at.z0
+        z1 = at.z1
         zc = z0 + (z1 - z0) * j / nsub
-        forces(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, ctrl, pstate[S_U], zc,
-               pstate[S_ZD], pstate[S_ZDD], (k + j / nsub) * dt)
+        forces(pc, ps, work, qpos, qvel, ten_length, ten_velocity, ctrl, at.u, zc, at.zd, at.zdd,
+               (k + j / nsub) * dt)
         j += 1
         if j == nsub:
             j = 0
             k += 1
-            zpn = pstate[S_ZP : S_ZP + 3]
+            zpn = at.zp
             torso(k * dt, sv, zpn)  # = the torso the next period evaluates at t = k dt
             znext = zpn[0]
-            pstate[S_K] = k
+            at.k = k
         else:
             znext = z0 + (z1 - z0) * j / nsub
-        pstate[S_J] = j
-        if pcfg[P_COMPLIANT] == 0.0:
-            mocap_pos[int(pcfg[I_MOCAPZ])] = pcfg[P_ZNOM] + znext
+        at.j = j
+        if pc.compliant == 0.0:
+            mocap_pos[pc.adr.mocap_z] = pc.z_nom + znext
 
     return body
 
@@ -123,6 +133,10 @@ def _pointer_from_address(element: Any) -> Any:
 
 _f64_ptr = _pointer_from_address(types.float64)
 _i64_ptr = _pointer_from_address(types.int64)
+_config_ptr = _pointer_from_address(numba.from_dtype(CONFIG))
+_state_ptr = _pointer_from_address(numba.from_dtype(STATE))
+_run_ptr = _pointer_from_address(numba.from_dtype(RUN))
+_place_ptr = _pointer_from_address(numba.from_dtype(PLACE))
 
 
 @intrinsic
@@ -138,10 +152,22 @@ def _address_of(typingctx, ptr):  # pragma: no cover - compiled
 
 
 #: The arrays the callback reaches, by name; each has 3 slots (address, length, columns).
-CTX_ARRAYS = ("cfg", "cstate", "out", "est", "sv", "sig", "log", "acc", "pcfg", "pstate", "run",
-              "qpos", "qvel", "ctrl", "ten_length", "ten_velocity", "mocap_pos")
-(X_CFG, X_CST, X_OUT, X_EST, X_SV, X_SIG, X_LOG, X_ACC, X_PCFG, X_PST, X_RUN,
- X_QPOS, X_QVEL, X_CTRL, X_TL, X_TV, X_MOCAP) = range(0, 3 * len(CTX_ARRAYS), 3)
+CTX_ARRAYS = ("cfg", "cstate", "out", "est", "sv", "sig", "log", "acc", "config", "state",
+              "work", "run", "place", "qpos", "qvel", "ctrl", "ten_length", "ten_velocity",
+              "mocap_pos")
+
+
+def _slot(name: str) -> int:
+    """Returns the first of the 3 slots of the callback array ``name`` (CTX_ARRAYS)."""
+    return 3 * CTX_ARRAYS.index(name)
+
+
+X_CFG, X_CST, X_OUT, X_EST = _slot("cfg"), _slot("cstate"), _slot("out"), _slot("est")
+X_SV, X_SIG, X_LOG, X_ACC = _slot("sv"), _slot("sig"), _slot("log"), _slot("acc")
+X_PCFG, X_PST, X_WORK = _slot("config"), _slot("state"), _slot("work")
+X_RUN, X_PLACE = _slot("run"), _slot("place")
+X_QPOS, X_QVEL, X_CTRL = _slot("qpos"), _slot("qvel"), _slot("ctrl")
+X_TL, X_TV, X_MOCAP = _slot("ten_length"), _slot("ten_velocity"), _slot("mocap_pos")
 #: The address of the run's mjData: the callback does nothing for any other (MuJoCo calls
 #: the process-global callback from every mj_forward and model compile, in any thread:
 #: the MCAP logger compiles its 3D scene while a run steps).
@@ -174,20 +200,32 @@ def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
         def arr(slot):
             return numba.carray(_f64_ptr(c[slot]), (c[slot + 1],))
 
+        def arr2(slot):
+            return numba.carray(_f64_ptr(c[slot]), (c[slot + 1], c[slot + 2]))
+
         cfg = arr(X_CFG)
         cst = arr(X_CST)
-        log = numba.carray(_f64_ptr(c[X_LOG]), (c[X_LOG + 1], c[X_LOG + 2]))
-        body((cfg, cst), arr(X_OUT), arr(X_EST), arr(X_SV), arr(X_SIG), log,
-                      arr(X_ACC), arr(X_PCFG), arr(X_PST), arr(X_RUN), arr(X_QPOS), arr(X_QVEL),
-                      arr(X_CTRL), arr(X_TL), arr(X_TV), arr(X_MOCAP))
+        # The records: an element of a raw array of one (its fields read in place).
+        pc = numba.carray(_config_ptr(c[X_PCFG]), (1,))[0]
+        ps = numba.carray(_state_ptr(c[X_PST]), (1,))[0]
+        run = numba.carray(_run_ptr(c[X_RUN]), (1,))[0]
+        at = numba.carray(_place_ptr(c[X_PLACE]), (1,))[0]
+        body((cfg, cst), arr(X_OUT), arr(X_EST), arr(X_SV), arr(X_SIG), arr2(X_LOG),
+             arr(X_ACC), pc, ps, arr2(X_WORK), run, at, arr(X_QPOS), arr(X_QVEL),
+             arr(X_CTRL), arr(X_TL), arr(X_TV), arr(X_MOCAP))
 
     _CALLBACKS[key] = _cb
     return _cb
 
 
+#: The record each record slot holds (every other slot: float64).
+_RECORDS = {X_PCFG: CONFIG, X_PST: STATE, X_RUN: RUN, X_PLACE: PLACE}
+
+
 def _put(slot: int, arr: np.ndarray) -> None:
-    if arr.dtype != np.float64 or not arr.flags.c_contiguous:
-        raise TypeError(f"callback array in slot {slot} must be C-contiguous float64")
+    want = _RECORDS.get(slot, np.dtype(np.float64))
+    if arr.dtype != want or not arr.flags.c_contiguous:
+        raise TypeError(f"callback array in slot {slot} must be C-contiguous {want}")
     _CTX[slot] = arr.ctypes.data
     if arr.ndim == 2:
         _CTX[slot + 1], _CTX[slot + 2] = arr.shape
@@ -211,19 +249,19 @@ def run_mujoco_chunk(kernels: Any, controller: Any, sv: np.ndarray, sig: np.ndar
         raise ScenarioError(f"run period {dt} s differs from the plant's period {plant.period_s} s")
     if k0 != plant.period_index:
         raise ScenarioError(f"the run starts at period {k0}, but the plant is at {plant.period_index}")
-    m, d, pc, ps = plant.model, plant.data, plant.pcfg, plant.pstate
-    zp = ps[S_ZP : S_ZP + 3]
-    torso(k0 * dt, sv, zp)  # the torso of t = k0 dt, as the period evaluates it
-    if pc[P_COMPLIANT] == 0.0:  # placed as measure() would place it
-        d.mocap_pos.reshape(-1)[int(pc[I_MOCAPZ])] = pc[P_ZNOM] + zp[0]
-    ps[S_K] = k0
-    ps[S_J] = 0
-    ps[S_K1] = k1
-    ps[S_DIV] = 0.0
-    run = np.array([dt, win0, win1, log_every], dtype=float)
+    m, d, pc = plant.model, plant.data, plant.config[0]
+    place = np.zeros(1, PLACE)  # the loop's place in this chunk (its counters)
+    at = place[0]
+    torso(k0 * dt, sv, at["zp"])  # the torso of t = k0 dt, as the period evaluates it
+    if pc["compliant"] == 0.0:  # placed as measure() would place it
+        d.mocap_pos.reshape(-1)[pc["adr"]["mocap_z"]] = pc["z_nom"] + at["zp"][0]
+    at["k"], at["j"], at["k_end"], at["diverged"] = k0, 0, k1, 0
+    run = np.zeros(1, RUN)
+    run[0] = (dt, win0, win1, log_every)
     arrays = [(X_CFG, kern.args[0]), (X_CST, kern.args[1]), (X_OUT, controller.out),
               (X_EST, np.ascontiguousarray(controller.estimate_view())), (X_SV, sv), (X_SIG, sig),
-              (X_LOG, log), (X_ACC, acc), (X_PCFG, pc), (X_PST, ps), (X_RUN, run),
+              (X_LOG, log), (X_ACC, acc), (X_PCFG, plant.config), (X_PST, plant.state),
+              (X_WORK, plant.work), (X_RUN, run), (X_PLACE, place),
               (X_QPOS, d.qpos), (X_QVEL, d.qvel), (X_CTRL, d.ctrl), (X_TL, d.ten_length),
               (X_TV, d.ten_velocity), (X_MOCAP, d.mocap_pos.reshape(-1))]
     cb = compiled_callback(kern.step, kernels.sense, kernels.forces)
@@ -237,7 +275,7 @@ def run_mujoco_chunk(kernels: Any, controller: Any, sv: np.ndarray, sig: np.ndar
         total = (k1 - k0) * plant.substeps
         block = max(plant.substeps, 1000 * plant.substeps)
         done = 0
-        while done < total and ps[S_DIV] == 0.0:
+        while done < total and at["diverged"] == 0:
             n = min(block, total - done)
             mujoco.mj_step(m, d, nstep=n)
             done += n
@@ -245,8 +283,8 @@ def run_mujoco_chunk(kernels: Any, controller: Any, sv: np.ndarray, sig: np.ndar
         mujoco.set_mjcb_control(None)
         _CTX[:] = 0
         _ACTIVE.release()
-    if ps[S_DIV] != 0.0:
-        plant.mark_period(int(ps[S_KDIV]))
-        return int(ps[S_KDIV])
+    if at["diverged"] != 0:
+        plant.mark_period(int(at["k_div"]))
+        return int(at["k_div"])
     plant.mark_period(k1)
     return -1

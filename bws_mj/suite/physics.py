@@ -33,7 +33,7 @@ from dm_control.mujoco import wrapper
 from dm_control.rl.control import PhysicsError
 
 from bws_mj.errors import ScenarioError
-from bws_mj.plants.mujoco.kernels import P_CZ, P_SEED, rope_tension
+from bws_mj.plants.mujoco.kernels import rope_tension
 from bws_mj.plants.mujoco.model import TORSO_JOINT
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import torso
@@ -168,11 +168,11 @@ class Physics(mujoco.Physics):
             raise ScenarioError(f"seed must be an integer >= 0, got {seed!r}")
         self._plant.seed = int(seed)
         self._plant.options["seed"] = int(seed)
-        self._plant.pcfg[P_SEED] = float(seed)
+        self._plant.config[0]["seed"] = int(seed)
 
     def noise_seed(self) -> int:
         """Returns the seed of the force-sensor noise of this episode."""
-        return int(self._plant.pcfg[P_SEED])
+        return int(self._plant.config[0]["seed"])
 
     # -- named accessors ---------------------------------------------------------------
     def measurement(self) -> np.ndarray:
@@ -187,8 +187,9 @@ class Physics(mujoco.Physics):
     def rope_force(self) -> float:
         """Returns the true rope tension [N] (tendon ``rope``, before any sensor effect)."""
         length = self.named.data.ten_length["rope"]
-        rate = self.named.data.ten_velocity["rope"] + self._plant.pcfg[P_CZ] * self._zp[1]
-        f, _ = rope_tension(self._plant.pcfg, float(length), float(rate))
+        pc = self._plant.config[0]
+        rate = self.named.data.ten_velocity["rope"] + pc["cz"] * self._zp[1]
+        f, _ = rope_tension(pc, float(length), float(rate))
         return float(f)
 
     def measured_force(self) -> float:

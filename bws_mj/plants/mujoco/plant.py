@@ -27,45 +27,10 @@ import numpy as np
 
 from bws_mj.errors import ScenarioError
 from bws_mj.params import ParamSet
-from bws_mj.plants.mujoco import kernels as K, model, rope_nodes
+from bws_mj.plants.mujoco import model, records, rope_nodes
+from bws_mj.plants.mujoco.config import make_config
 from bws_mj.plants.mujoco.effects import EFFECTS, options_from, substeps_for
 from bws_mj.plants.mujoco.kernels import (
-    I_ACT_DAMP,
-    I_ACT_LEG,
-    I_ACT_SERVO,
-    I_MOCAPZ,
-    I_QMOTOR,
-    I_QTORSO,
-    I_QX1,
-    I_QXW,
-    I_ROPE,
-    I_VMOTOR,
-    I_VTORSO,
-    P_BL,
-    P_BLEG,
-    P_COMPLIANT,
-    P_CZ,
-    P_DELAY,
-    P_FALL_DUR,
-    P_FALL_FRAC,
-    P_FALL_T,
-    P_FNOM,
-    P_G,
-    P_GEAR,
-    P_KL,
-    P_KLEG,
-    P_L0,
-    P_MT,
-    P_NOISE,
-    P_NSUB,
-    P_QUANT,
-    P_R,
-    P_SEED,
-    P_SLACK,
-    P_TLIM,
-    P_ZNOM,
-    PCFG_SIZE,
-    PST_SIZE,
     MujocoKernels,
     plant_extras,
     plant_forces,
@@ -74,22 +39,8 @@ from bws_mj.plants.mujoco.kernels import (
     section_tensions,
     sense,
 )
-from bws_mj.plants.mujoco.model import (
-    LEG_ACTUATOR,
-    PULLEYS,
-    ROPE_DAMPER_ACTUATOR,
-    ROPE_SECTION_ACTUATORS,
-    ROPE_SECTIONS,
-    ROPE_SPANS,
-    TORSO_JOINT,
-    ModelOptions,
-    section_layout,
-)
+from bws_mj.plants.mujoco.model import ROPE_SECTIONS, TORSO_JOINT, ModelOptions
 from bws_mj.signals import PLANT_STATE, PULLEY_STATE, ROPE_TENSIONS
-
-#: Longest backward-Euler step of the rope's nodes [s] (rope mass; a numerical choice:
-#: :meth:`MujocoPlant._rope_mass_pcfg`).
-NODE_STEP_S = 25e-6
 
 __all__ = ["EFFECTS", "MujocoPlant", "replay_pose", "scene_model", "substeps_for"]
 
@@ -173,8 +124,13 @@ class MujocoPlant:
         # One equality row: island discovery costs ~10 % of a step and splits nothing.
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(m)
-        self.pcfg = self._make_pcfg(eff)
-        self.pstate = np.zeros(PST_SIZE)
+        #: The configuration record (records.CONFIG, shape (1,)), the plant's own state
+        #: between steps (records.STATE) and the compiled steps' scratch (not state).
+        self.config = make_config(m, params, eff, seed=self.seed, substeps=self.substeps,
+                                  timestep_s=self.timestep_s,
+                                  gear=self.model_options.screw == "gear")
+        self.state = records.new(records.STATE)
+        self.work = np.zeros((records.W_ROWS, records.W_COLS))
         self._zp = np.zeros(3)
         self._k = 0
         self._measured = False
@@ -185,219 +141,31 @@ class MujocoPlant:
         """Returns the plant for ``params`` and the control period [s] (options: see __init__)."""
         return cls(params, period_s, **options)
 
-    # -- configuration ------------------------------------------------------------------
-    def _make_pcfg(self, eff: dict[str, Any]) -> np.ndarray:
-        m, p = self.model, self.params
-        dev, mb = p.device, p.multibody
-        pc = np.zeros(PCFG_SIZE)
-        rope = m.tendon("rope").id
-        pc[P_KL] = m.tendon_stiffness[rope]
-        pc[P_L0] = m.tendon_lengthspring[rope, 1]
-        pc[P_BL] = mb.rope_damping_ns_per_m if eff["rope_damping"] else 0.0
-        pc[P_SLACK] = 1.0 if eff["rope_slack"] else 0.0
-        pc[P_TLIM] = mb.servo_torque_limit_nm if eff["torque_limit"] else np.inf
-        pc[P_NOISE] = mb.force_noise_std_n if eff["force_noise"] else 0.0
-        pc[P_QUANT] = mb.force_quantum_n if eff["force_quantization"] else 0.0
-        pc[P_DELAY] = 1.0 if eff["measurement_delay"] else 0.0
-        pc[P_SEED] = float(self.seed)
-        pc[P_NSUB] = float(self.substeps)
-        pc[P_COMPLIANT] = 1.0 if eff["compliant"] else 0.0
-        pc[P_FALL_T] = mb.fall_at_s if eff["fall"] else -1.0
-        pc[P_FALL_DUR] = mb.fall_duration_s
-        pc[P_FALL_FRAC] = mb.fall_leg_force_fraction
-        pc[P_MT] = mb.torso_mass_kg
-        pc[P_KLEG] = mb.leg_stiffness_n_per_m
-        pc[P_BLEG] = mb.leg_damping_ns_per_m
-        pc[P_FNOM] = p.reference.constant_force_n
-        pc[P_G] = -float(m.opt.gravity[2])
-        pc[P_R] = dev.r_m_per_rad
-        gear = self.model_options.screw == "gear"
-        pc[P_GEAR] = 1.0 if gear else 0.0
-        jm = m.joint("x1" if gear else "motor").id
-        pc[I_QMOTOR] = m.jnt_qposadr[jm]
-        pc[I_VMOTOR] = m.jnt_dofadr[jm]
-        pc[I_QX1] = m.jnt_qposadr[m.joint("x1").id]
-        pc[I_QXW] = m.jnt_qposadr[m.joint("xw").id]
-        pc[I_ROPE] = rope
-        pc[I_ACT_SERVO] = m.actuator("servo").id
-        sectioned = eff["rope"] == "sectioned"
-        pc[I_ACT_DAMP] = (m.actuator(ROPE_DAMPER_ACTUATOR).id
-                          if eff["rope_damping"] and not sectioned else -1)
-        pc[I_ACT_LEG] = -1
-        pc[K.P_NSEG] = 1.0  # one segment per section: no rope mass
-        body = m.body("torso")
-        if eff["compliant"]:
-            jt = m.joint(TORSO_JOINT).id
-            pc[I_QTORSO] = m.jnt_qposadr[jt]
-            pc[I_VTORSO] = m.jnt_dofadr[jt]
-            pc[I_ACT_LEG] = m.actuator(LEG_ACTUATOR).id
-            pc[P_CZ] = 0.0
-            pc[P_ZNOM] = m.body_pos[body.id, 2]
-        else:
-            mid = m.body_mocapid[body.id]
-            pc[I_MOCAPZ] = 3 * mid + 2
-            pc[P_ZNOM] = m.body_pos[body.id, 2]
-            pc[P_CZ] = self._rope_dl_dz()
-        if sectioned:
-            self._sections_pcfg(pc, eff)
-        return pc
-
-    def _sections_pcfg(self, pc: np.ndarray, eff: dict[str, Any]) -> None:
-        """Fills the sectioned rope's slots: each section's reference (just taut) length, its
-        wrapped share, the pulleys' radii and addresses, the stiffness law."""
-        m, p = self.model, self.params
-        spec = mujoco.MjSpec.from_file(model.asset_path("bws.xml"))
-        lay = section_layout(spec)
-        am, af = float(lay["arc_moving"]), float(lay["arc_fixed"])
-        arcs = (0.5 * am, 0.5 * am + 0.5 * af, 0.5 * af)
-        d = mujoco.MjData(m)
-        mujoco.mj_forward(m, d)  # reference pose: x_w = 0, z_p = 0 (rope just taut)
-        pc[K.P_SECT] = 1.0
-        pc[K.P_PULLEYS] = 1.0 if eff["pulley_inertia"] else 0.0
-        for i, span in enumerate(ROPE_SPANS):
-            tid = m.tendon(span).id
-            pc[K.I_TSPAN0 + i] = tid
-            pc[K.P_ARC0 + i] = arcs[i]
-            pc[K.P_LU0 + i] = d.ten_length[tid] + arcs[i]
-            pc[K.I_ACT_SEC0 + i] = m.actuator(ROPE_SECTION_ACTUATORS[i]).id
-        total = sum(pc[K.P_LU0 + i] for i in range(3))
-        pc[P_KL] = p.device.rope_stiffness_n_per_m  # the rope tendon's own stiffness is 0 here
-        rp = p.rope
-        # EA = k_l L0: the Table 1 rope when one tension; a rope preset's own dynamic EA.
-        pc[K.P_EA] = rp.axial_stiffness_n if rp.axial_stiffness_n > 0.0 else pc[P_KL] * total
-        pc[P_L0] = total
-        if eff["rope_damping"] and rp.damping_ratio > 0.0:  # tau_d = P_BL / P_KL in the sections
-            pc[P_BL] = rp.damping_time_s(pc[K.P_EA], total, p.device) * pc[P_KL]
-        pc[K.P_RPM] = float(spec.geom(PULLEYS[0][0]).size[0])
-        pc[K.P_RPF] = float(spec.geom(PULLEYS[1][0]).size[0])
-        if eff["pulley_inertia"]:
-            for (_, _, hinge, motor), iq, iv, ia in (
-                    (PULLEYS[0], K.I_QPM, K.I_VPM, K.I_ACT_PM), (PULLEYS[1], K.I_QPF, K.I_VPF, K.I_ACT_PF)):
-                j = m.joint(hinge).id
-                pc[iq] = m.jnt_qposadr[j]
-                pc[iv] = m.jnt_dofadr[j]
-                pc[ia] = m.actuator(motor).id
-        pc[K.P_LENDEP] = 1.0 if eff["length_stiffness"] else 0.0
-        if eff["capstan_slip"]:
-            mu = p.rope.capstan_mu
-            pc[K.P_CAPM] = math.exp(mu * float(lay["wrap_moving"]))
-            pc[K.P_CAPF] = math.exp(mu * float(lay["wrap_fixed"]))
-        rp = p.rope
-        pc[K.P_FIBRE] = 1.0 if eff["rope_law"] == "fibre" else 0.0
-        pc[K.P_FA], pc[K.P_FB] = rp.fibre_ab()
-        pc[K.P_TAUM] = rp.mean_tension_time_s
-        pc[K.P_PERM] = rp.permanent_strain_at_mbs / rp.mbs_n if eff["permanent_elongation"] else 0.0
-        pc[K.P_H] = self.timestep_s
-        # The harness section's dL/dz (the drop is the third span): -1 for this layout.
-        pc[P_CZ] = self._rope_dl_dz(ROPE_SPANS[2]) if not eff["compliant"] else 0.0
-        if eff["pulley_inertia"]:
-            self._check_pulley_step(pc, int(rp.mass_segments) if eff["rope_mass"] else 1)
-        if eff["rope_mass"]:
-            self._rope_mass_pcfg(pc, d)
-
-    def _rope_mass_pcfg(self, pc: np.ndarray, d: mujoco.MjData) -> None:
-        """Fills the rope mass's slots: segments per section, mass per length, gravity along
-        each section (from its fixed end), and the node steps per physics step.
-
-        With rope damping the nodes move by backward Euler (:func:`rope_nodes._nodes_step`),
-        stable at any step: P_RSUB steps of h / P_RSUB, at least 2 and none longer than
-        NODE_STEP_S. Against the explicit scheme resolved in time (semi-implicit Euler with
-        w h_r <= 1 and h_r tau_d w^2 <= 1, w = 2 n c / L_i the chain's highest mode: 35-137
-        substeps at h = 25 us for 4-8 segments) the closed-loop maximum force error differs
-        by 0.21-0.23 % with one step per physics step and by 0.085-0.12 % with two (h = 25 and
-        50 us; docs/rope_model.md, "Rope mass"). Without rope damping they take the explicit
-        steps, w h_r <= 1 (3 at h = 25 us for 4 segments).
-        """
-        m, p = self.model, self.params
-        rp = p.rope
-        n = int(rp.mass_segments)
-        rho_a = rp.linear_density_kg_m()
-        pc[K.P_NSEG] = float(n)
-        pc[K.P_RHOA] = rho_a
-        h = self.timestep_s
-        if pc[P_BL] > 0.0:
-            need = max(2.0, h / NODE_STEP_S)
-        else:
-            a, b = rp.fibre_ab()
-            ea = max(pc[K.P_EA], a + b * 4.0 * p.reference.constant_force_n)
-            need = max(2.0 * n * math.sqrt(ea / rho_a) / pc[K.P_LU0 + i] * h for i in range(3))
-        pc[K.P_RSUB] = float(max(1, math.ceil(need * (1.0 - 1e-12))))
-        # Unit vectors from each section's fixed end to its moving end (reference pose).
-        g = np.asarray(m.opt.gravity, float)
-        ends = (("rope_anchor", "rope_moving_top"), ("rope_fixed_top", "rope_moving_bottom"),
-                ("rope_fixed_side", "harness"))
-        for i, (fixed, moving) in enumerate(ends):
-            u = d.site_xpos[m.site(moving).id] - d.site_xpos[m.site(fixed).id]
-            pc[K.P_GS0 + i] = float(g @ (u / np.linalg.norm(u)))
-
-    def _check_pulley_step(self, pc: np.ndarray, nseg: int = 1) -> None:
-        """Refuses a physics step that cannot resolve a pulley between its rope sections.
-
-        The sections' tensions are explicit forces (semi-implicit Euler), so a pulley of
-        inertia I between sections of stiffness k_a, k_b has the mode w = r sqrt((k_a + k_b) / I)
-        and needs w h <= 1 (the method's limit is 2), and its rope damping h c / I <= 1.
-        """
-        m, p = self.model, self.params
-        rp = p.rope
-        a, b = rp.fibre_ab()
-        ea = max(pc[K.P_EA], a + b * 4.0 * p.reference.constant_force_n)
-        tau_d = pc[P_BL] / pc[P_KL]
-        h = self.timestep_s
-        for idx, (geom, wheel, hinge, _) in enumerate(PULLEYS):
-            r = pc[K.P_RPM] if idx == 0 else pc[K.P_RPF]
-            # The segments beside it (rope mass: L_i / n long, n times stiffer).
-            k_rot = (ea * nseg / pc[K.P_LU0 + idx] + ea * nseg / pc[K.P_LU0 + idx + 1]) * r * r
-            inertia = float(m.dof_armature[m.jnt_dofadr[m.joint(hinge).id]]
-                            + m.body_inertia[m.body(wheel).id, 1])
-            w = math.sqrt(k_rot / inertia)
-            lim = 1.0
-            if w * h > lim or h * tau_d * k_rot / inertia > lim:
-                need = rp.pulley_density_kg_m3 * max((w * h / lim) ** 2, h * tau_d * k_rot / inertia / lim)
-                raise ScenarioError(
-                    f"the sectioned rope's {geom} ({inertia:.3g} kg m^2 from rope.pulley_density_kg_m3 "
-                    f"= {rp.pulley_density_kg_m3:g} kg/m^3) turns between rope sections at "
-                    f"{w / (2 * math.pi):.4g} Hz, which the physics step h = {h:.3g} s cannot "
-                    f"resolve (w h = {w * h:.3g}, rope damping h c / I = {h * tau_d * k_rot / inertia:.3g}); "
-                    f"valid: w h <= {lim:g} and h c / I <= {lim:g}: rope.pulley_density_kg_m3 >= {need:.4g} kg/m^3, "
-                    "or a smaller multibody.max_timestep_s (or more --substeps)"
-                    + (f", or fewer rope.mass_segments (now {nseg})" if nseg > 1 else "")
-                )
-
-    def _rope_dl_dz(self, tendon: str = "rope") -> float:
-        """Returns dL/dz of the harness [m/m] by a central difference (-1 for this layout)."""
-        m, d = self.model, mujoco.MjData(self.model)
-        mid = m.body_mocapid[m.body("torso").id]
-        rope = m.tendon(tendon).id
-        dz = 1e-4
-        lengths = []
-        for s in (1.0, -1.0):
-            d.mocap_pos[mid, 2] = m.body_pos[m.body("torso").id, 2] + s * dz
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            mujoco.mj_tendon(m, d)
-            lengths.append(d.ten_length[rope])
-        return float((lengths[0] - lengths[1]) / (2 * dz))
-
     # -- plant protocol ------------------------------------------------------------------
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """Returns its own state between periods by name, the live arrays (MuJoCo's state
+        apart, in its data; not the configuration, not the scratch): the STATE record."""
+        return {"state": self.state}
+
     def reset(self, zp0: np.ndarray) -> None:
         """Sets phi = 0, motor at rest, rope just taut (F = F' = 0) for torso motion zp0 (3,)."""
-        m, d, pc = self.model, self.data, self.pcfg
+        m, d, pc = self.model, self.data, self.config[0]
         mujoco.mj_resetData(m, d)
         z0, zd0 = float(zp0[0]), float(zp0[1])
-        d.qpos[int(pc[I_QXW])] = z0 / 2.0
+        d.qpos[pc["adr"]["q_xw"]] = z0 / 2.0
         d.qvel[m.jnt_dofadr[m.joint("xw").id]] = zd0 / 2.0
-        if pc[P_COMPLIANT] != 0.0:
-            d.qpos[int(pc[I_QTORSO])] = z0
-            d.qvel[int(pc[I_VTORSO])] = zd0
+        if pc["compliant"] != 0.0:
+            d.qpos[pc["adr"]["q_torso"]] = z0
+            d.qvel[pc["adr"]["v_torso"]] = zd0
         else:
-            d.mocap_pos.reshape(-1)[int(pc[I_MOCAPZ])] = pc[P_ZNOM] + z0
-        self.pstate[:] = 0.0
-        if pc[K.P_NSEG] > 1.0:  # rope mass: the nodes evenly along each section's run
+            d.mocap_pos.reshape(-1)[pc["adr"]["mocap_z"]] = pc["z_nom"] + z0
+        self.state[...] = np.zeros((), records.STATE)
+        if pc["rope"]["nseg"] > 1:  # rope mass: the nodes evenly along each section's run
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             mujoco.mj_tendon(m, d)
             mujoco.mj_fwdVelocity(m, d)
-            rope_nodes.init_rope_nodes(pc, self.pstate, d.qpos, d.qvel, d.ten_length,
+            rope_nodes.init_rope_nodes(pc, self.state[0], d.qpos, d.qvel, d.ten_length,
                                        d.ten_velocity, float(zp0[1]))
         self._zp = np.asarray(zp0, float).copy()
         self._k = 0
@@ -405,30 +173,32 @@ class MujocoPlant:
 
     def measure(self, zp: np.ndarray) -> np.ndarray:
         """Returns [theta_a, theta_a', theta_p, theta_p'] (rad, rad/s, N, N/s) at the torso motion zp."""
-        m, d, pc = self.model, self.data, self.pcfg
+        m, d, pc = self.model, self.data, self.config[0]
         self._zp = np.asarray(zp, float).copy()
-        if pc[P_COMPLIANT] == 0.0:
-            d.mocap_pos.reshape(-1)[int(pc[I_MOCAPZ])] = pc[P_ZNOM] + self._zp[0]
+        if pc["compliant"] == 0.0:
+            d.mocap_pos.reshape(-1)[pc["adr"]["mocap_z"]] = pc["z_nom"] + self._zp[0]
         mujoco.mj_step1(m, d)
         out = np.zeros(4)
-        plant_measure(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
+        plant_measure(pc, self.state[0], self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
                       self._zp, self._k, out)
         self._measured = True
         return out
 
     def advance(self, u: float, z0: float, z1: float) -> None:
         """Advances one control period with torque u [N m] held and the torso moved z0 -> z1 [m]."""
-        m, d, pc = self.model, self.data, self.pcfg
+        m, d, pc = self.model, self.data, self.config[0]
         n = self.substeps
         mocap = d.mocap_pos.reshape(-1)
+        ps = self.state[0]
+        compliant, mz, znom = pc["compliant"], pc["adr"]["mocap_z"], pc["z_nom"]
         for j in range(n):
             if j > 0 or not self._measured:
-                if pc[P_COMPLIANT] == 0.0:
-                    mocap[int(pc[I_MOCAPZ])] = pc[P_ZNOM] + (z0 + (z1 - z0) * j / n)
+                if compliant == 0.0:
+                    mocap[mz] = znom + (z0 + (z1 - z0) * j / n)
                 mujoco.mj_step1(m, d)
             zc = z0 + (z1 - z0) * j / n
-            plant_forces(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, d.ctrl, float(u),
-                         zc, self._zp[1], self._zp[2], (self._k + j / n) * self.period_s)
+            plant_forces(pc, ps, self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity, d.ctrl,
+                         float(u), zc, self._zp[1], self._zp[2], (self._k + j / n) * self.period_s)
             mujoco.mj_step2(m, d)
         self._measured = False
         self._k += 1
@@ -438,7 +208,7 @@ class MujocoPlant:
         and with the sectioned rope its state after them (bws_mj.signals.PLANT_STATE)."""
         extra = np.zeros(4 + (len(PLANT_STATE) if self.log_signals else 0))
         d = self.data
-        plant_extras(self.pcfg, self.pstate, d.qpos, d.qvel, d.mocap_pos.reshape(-1), d.ten_length,
+        plant_extras(self.config[0], self.state[0], d.qpos, d.qvel, d.mocap_pos.reshape(-1), d.ten_length,
                      d.ten_velocity, self._zp, extra)
         return extra
 
@@ -475,18 +245,18 @@ class MujocoPlant:
     # -- helpers -------------------------------------------------------------------------
     def rope_force_n(self) -> float:
         """Returns the true rope tension [N] of the current state (after measure or mj_forward)."""
-        d, pc = self.data, self.pcfg
-        f, _ = rope_force(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity, self._zp[1])
+        d, pc = self.data, self.config[0]
+        f, _ = rope_force(pc, self.state[0], d.qpos, d.qvel, d.ten_length, d.ten_velocity, self._zp[1])
         return float(f)
 
     def section_tensions_n(self) -> np.ndarray:
         """Returns each rope section's tension [N], from the drum to the harness (ROPE_SECTIONS;
         the tendon rope: its one tension three times)."""
-        d, pc = self.data, self.pcfg
-        if pc[K.P_SECT] == 0.0:
+        d, pc = self.data, self.config[0]
+        if pc["rope"]["on"] == 0.0:
             return np.full(len(ROPE_SECTIONS), self.rope_force_n())
         tens, rates = np.zeros(3), np.zeros(3)
-        section_tensions(pc, self.pstate, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
+        section_tensions(pc, self.state[0], d.qpos, d.qvel, d.ten_length, d.ten_velocity,
                          self._zp[1], tens, rates)
         return tens
 

@@ -8,25 +8,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from bws_mj.plants.mujoco.rope_sections import (
-    _ends,
-    _scratch,
-    _segment_geometry,
-    _segments,
-)
-from bws_mj.plants.mujoco.slots import (
-    MAX_SEG,
-    NODE_SLOTS,
-    P_BL,
-    P_GS0,
-    P_H,
-    P_KL,
-    P_LU0,
-    P_NSEG,
-    P_PULLEYS,
-    P_RHOA,
-    P_RSUB,
-    P_SLACK,
+from bws_mj.plants.mujoco.records import (
     R_DIAG,
     R_E,
     R_K,
@@ -37,56 +19,56 @@ from bws_mj.plants.mujoco.slots import (
     R_UP,
     R_W0,
     R_W1,
-    S_ENDS,
-    S_ENDV,
-    S_NDUE,
-    S_NODE,
     W_ENDS,
     W_SEGT,
     W_SPRING,
 )
+from bws_mj.plants.mujoco.rope_sections import (
+    _ends,
+    _segment_geometry,
+    _segments,
+)
 
 
 @numba.njit(cache=True)
-def init_rope_nodes(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
+def init_rope_nodes(pc, ps, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
     """Places each section's nodes (rope mass) evenly along its straight run, moving with it
     in proportion (the static shape of a section without gravity along it), and records the
     ends they were placed at."""
-    n = int(pcfg[P_NSEG])
+    n = pc.rope.nseg
     if n < 2:
         return
     spans = np.empty(6)
     feeds = np.empty(4)
-    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
+    _ends(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
     for i in range(3):
-        base = S_NODE + i * (MAX_SEG - 1)
         for j in range(1, n):
             f = j / n if i != 1 else 1.0 - j / n
-            pstate[base + j - 1] = f * spans[i]
-            pstate[base + NODE_SLOTS + j - 1] = f * spans[3 + i]
-    _store_ends(pstate, spans, feeds)
-    _store_rates(pstate, spans, feeds)
-    pstate[S_NDUE] = 0.0
+            ps.rope.node_x[i, j - 1] = f * spans[i]
+            ps.rope.node_v[i, j - 1] = f * spans[3 + i]
+    _store_ends(ps, spans, feeds)
+    _store_rates(ps, spans, feeds)
+    ps.rope.due = 0.0
 
 
 @numba.njit(cache=True)
-def _store_ends(pstate, spans, feeds):  # pragma: no cover
+def _store_ends(ps, spans, feeds):  # pragma: no cover
     for i in range(3):
-        pstate[S_ENDS + i] = spans[i]
-    pstate[S_ENDS + 3] = feeds[0]
-    pstate[S_ENDS + 4] = feeds[1]
+        ps.rope.ends[i] = spans[i]
+    ps.rope.feeds[0] = feeds[0]
+    ps.rope.feeds[1] = feeds[1]
 
 
 @numba.njit(cache=True)
-def _store_rates(pstate, spans, feeds):  # pragma: no cover
+def _store_rates(ps, spans, feeds):  # pragma: no cover
     for i in range(3):
-        pstate[S_ENDV + i] = spans[3 + i]
-    pstate[S_ENDV + 3] = feeds[2]
-    pstate[S_ENDV + 4] = feeds[3]
+        ps.rope.end_rates[i] = spans[3 + i]
+    ps.rope.feed_rates[0] = feeds[2]
+    ps.rope.feed_rates[1] = feeds[3]
 
 
 @numba.njit(cache=True)
-def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cover
+def _nodes_step(pc, ps, spans, feeds, hr, work, pa, pb):  # pragma: no cover
     """Advances every rope node by one backward-Euler step of hr [s] with the ends and the
     pulleys' feeds at their end-of-step positions and rates in spans, feeds (:func:`_ends`).
 
@@ -103,13 +85,13 @@ def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cov
     times). Linearised with the stiffness of the step's start (fibre law, length-dependent
     stiffness). ``work``: the scratch (its rows 0-9); pa, pb: each spring's nodes
     (:func:`_spring_nodes`)."""
-    n = int(pcfg[P_NSEG])
+    n = pc.rope.nseg
     m = 3 * n
     nn = 3 * (n - 1)
-    tau_d = pcfg[P_BL] / pcfg[P_KL]
-    slack = pcfg[P_SLACK] != 0.0
-    joined = pcfg[P_PULLEYS] == 0.0
-    _segment_geometry(pcfg, pstate, spans, feeds, 0.0, work[R_Q], work[R_K], work[R_E])
+    tau_d = pc.bl / pc.kl
+    slack = pc.slack != 0.0
+    joined = pc.rope.pulleys == 0.0
+    _segment_geometry(pc, ps, spans, feeds, 0.0, work[R_Q], work[R_K], work[R_E])
     if joined:  # a massless pulley: the segments beside it are one spring
         for jn in range(2):
             a = jn * n + n - 1
@@ -120,9 +102,8 @@ def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cov
     # The nodes' speeds along the rope at the step's start, and the taut set there.
     for i in range(3):
         sig = 1.0 if i != 1 else -1.0
-        base = S_NODE + i * (MAX_SEG - 1)
         for j in range(1, n):
-            work[R_W0, i * (n - 1) + j - 1] = sig * pstate[base + NODE_SLOTS + j - 1]
+            work[R_W0, i * (n - 1) + j - 1] = sig * ps.rope.node_v[i, j - 1]
     for s in range(m):
         if work[R_K, s] == 0.0:
             work[R_TAUT, s] = 0.0
@@ -136,8 +117,8 @@ def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cov
         work[R_TAUT, s] = 1.0 if not slack or taut else 0.0
     for _it in range(5):
         for i in range(3):
-            mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
-            gs = hr * (1.0 if i != 1 else -1.0) * pcfg[P_GS0 + i]
+            mass = pc.rope.rho_a * pc.rope.lu[i] / n
+            gs = hr * (1.0 if i != 1 else -1.0) * pc.rope.g_along[i]
             for j in range(1, n):
                 p = i * (n - 1) + j - 1
                 work[R_DIAG, p] = mass
@@ -189,48 +170,46 @@ def _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb):  # pragma: no cov
             break
     for i in range(3):
         sig = 1.0 if i != 1 else -1.0
-        base = S_NODE + i * (MAX_SEG - 1)
         for j in range(1, n):
             v = sig * work[R_W1, i * (n - 1) + j - 1]
-            pstate[base + NODE_SLOTS + j - 1] = v
-            pstate[base + j - 1] += hr * v
+            ps.rope.node_v[i, j - 1] = v
+            ps.rope.node_x[i, j - 1] += hr * v
 
 
 @numba.njit(cache=True)
-def _nodes_step_explicit(pcfg, pstate, spans, feeds, hr, work):  # pragma: no cover
+def _nodes_step_explicit(pc, ps, spans, feeds, hr, work):  # pragma: no cover
     """Advances every rope node by one semi-implicit Euler step of hr [s] (as MuJoCo's:
     v += hr f / m, then x += hr v) with the segments' tensions at the step's start, the ends
     and feeds there (spans, feeds): symplectic, an undamped chain's energy oscillates without
     drift; stable for w hr < 2, w = 2 n c / L_i the chain's highest mode."""
-    n = int(pcfg[P_NSEG])
+    n = pc.rope.nseg
     st = work[W_SEGT]
-    _segments(pcfg, pstate, spans, feeds, 1.0, st, work[W_SEGT + 1], work[W_SEGT + 2],
+    _segments(pc, ps, spans, feeds, 1.0, st, work[W_SEGT + 1], work[W_SEGT + 2],
               work[W_SEGT + 3])
     for i in range(3):
         sig = 1.0 if i != 1 else -1.0
-        mass = pcfg[P_RHOA] * pcfg[P_LU0 + i] / n
-        g = pcfg[P_GS0 + i]
-        base = S_NODE + i * (MAX_SEG - 1)
+        mass = pc.rope.rho_a * pc.rope.lu[i] / n
+        g = pc.rope.g_along[i]
         for j in range(1, n):
             # Node j between segment j - 1 (drum side) and j (harness side).
             f = sig * (st[i * n + j] - st[i * n + j - 1]) + mass * g
-            v = pstate[base + NODE_SLOTS + j - 1] + hr * f / mass
-            pstate[base + NODE_SLOTS + j - 1] = v
-            pstate[base + j - 1] += hr * v
+            v = ps.rope.node_v[i, j - 1] + hr * f / mass
+            ps.rope.node_v[i, j - 1] = v
+            ps.rope.node_x[i, j - 1] += hr * v
 
 
 @numba.njit(cache=True)
-def _spring_nodes(pcfg, pa, pb):  # pragma: no cover - compiled
+def _spring_nodes(pc, pa, pb):  # pragma: no cover - compiled
     """Writes the nodes (their index along the rope) at each segment's drum end into pa and
     at its harness end into pb (3 n each; -1: a section's end, a body or the frame); with
     massless pulleys the segment before a pulley is the spring across it."""
-    n = int(pcfg[P_NSEG])
+    n = pc.rope.nseg
     for i in range(3):
         for j in range(n):
             s = i * n + j
             pa[s] = i * (n - 1) + j - 1 if j > 0 else -1
             pb[s] = i * (n - 1) + j if j < n - 1 else -1
-    if pcfg[P_PULLEYS] == 0.0:
+    if pc.rope.pulleys == 0.0:
         for jn in range(2):
             pb[jn * n + n - 1] = (jn + 1) * (n - 1)  # the first node of the next section
             pa[jn * n + n] = -1
@@ -238,9 +217,9 @@ def _spring_nodes(pcfg, pa, pb):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True)
-def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
+def rope_nodes_catch_up(pc, ps, work, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
     """Advances the rope's nodes (rope mass) over the physics step the bodies have just made,
-    if they have (S_NDUE), in P_RSUB steps: backward Euler (:func:`_nodes_step`) with rope
+    if they have (rope.due), in rope.rsub steps: backward Euler (:func:`_nodes_step`) with rope
     damping, whose stiff decay (rate tau_d w^2) an explicit step would have to resolve,
     semi-implicit Euler (:func:`_nodes_step_explicit`) without it, which keeps an undamped
     rope's ringing (backward Euler would damp it by ~w h_r / 2 and could turn a growing
@@ -248,42 +227,42 @@ def rope_nodes_catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):
     where the nodes last saw them to where they are now, which is the path MuJoCo's step gave
     them (x_j = x_{j-1} + h v_j). The bodies then get the tensions at the new state, as
     explicit forces, for the next step (docs/rope_model.md, "Rope mass")."""
-    _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, _scratch(pcfg, pstate))
+    _catch_up(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, work)
 
 
 @numba.njit(cache=True)
-def _catch_up(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
-    """:func:`rope_nodes_catch_up` in the scratch ``work`` (:func:`_scratch`)."""
-    if pcfg[P_NSEG] < 2.0 or pstate[S_NDUE] == 0.0:
+def _catch_up(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
+    """:func:`rope_nodes_catch_up` in the scratch ``work``."""
+    if pc.rope.nseg < 2.0 or ps.rope.due == 0.0:
         return
-    nsub = int(pcfg[P_RSUB])
-    hr = pcfg[P_H] / nsub
+    nsub = pc.rope.rsub
+    hr = pc.rope.h / nsub
     spans1 = work[W_ENDS + 1, :6]
     feeds1 = work[W_ENDS + 1, 6:10]
-    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans1, feeds1)
+    _ends(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, spans1, feeds1)
     spans = work[W_ENDS, :6]
     feeds = work[W_ENDS, 6:10]
-    inv_h = 1.0 / pcfg[P_H]
+    inv_h = 1.0 / pc.rope.h
     for i in range(3):
-        spans[3 + i] = (spans1[i] - pstate[S_ENDS + i]) * inv_h
-    feeds[2] = (feeds1[0] - pstate[S_ENDS + 3]) * inv_h
-    feeds[3] = (feeds1[1] - pstate[S_ENDS + 4]) * inv_h
-    implicit = pcfg[P_BL] > 0.0
+        spans[3 + i] = (spans1[i] - ps.rope.ends[i]) * inv_h
+    feeds[2] = (feeds1[0] - ps.rope.feeds[0]) * inv_h
+    feeds[3] = (feeds1[1] - ps.rope.feeds[1]) * inv_h
+    implicit = pc.bl > 0.0
     pa = work[W_SPRING]
     pb = work[W_SPRING + 1]
     if implicit:
-        _spring_nodes(pcfg, pa, pb)
+        _spring_nodes(pc, pa, pb)
     for q in range(nsub):
         # Backward Euler takes the ends at the substep's end, the explicit step at its start.
         tau = (q + 1) * hr if implicit else q * hr
         for i in range(3):
-            spans[i] = pstate[S_ENDS + i] + spans[3 + i] * tau
-        feeds[0] = pstate[S_ENDS + 3] + feeds[2] * tau
-        feeds[1] = pstate[S_ENDS + 4] + feeds[3] * tau
+            spans[i] = ps.rope.ends[i] + spans[3 + i] * tau
+        feeds[0] = ps.rope.feeds[0] + feeds[2] * tau
+        feeds[1] = ps.rope.feeds[1] + feeds[3] * tau
         if implicit:
-            _nodes_step(pcfg, pstate, spans, feeds, hr, work, pa, pb)
+            _nodes_step(pc, ps, spans, feeds, hr, work, pa, pb)
         else:
-            _nodes_step_explicit(pcfg, pstate, spans, feeds, hr, work)
-    _store_ends(pstate, spans1, feeds1)
-    _store_rates(pstate, spans, feeds)
-    pstate[S_NDUE] = 0.0
+            _nodes_step_explicit(pc, ps, spans, feeds, hr, work)
+    _store_ends(ps, spans1, feeds1)
+    _store_rates(ps, spans, feeds)
+    ps.rope.due = 0.0

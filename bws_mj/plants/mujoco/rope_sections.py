@@ -8,77 +8,35 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from bws_mj.plants.mujoco.slots import (
-    I_QPF,
-    I_QPM,
-    I_TSPAN0,
-    I_VPF,
-    I_VPM,
-    MAX_SEG,
-    NODE_SLOTS,
-    P_ARC0,
-    P_BL,
-    P_CAPM,
-    P_CZ,
-    P_EA,
-    P_FA,
-    P_FB,
-    P_FIBRE,
-    P_KL,
-    P_LENDEP,
-    P_LU0,
-    P_NSEG,
-    P_PERM,
-    P_PULLEYS,
-    P_RPF,
-    P_RPM,
-    P_SLACK,
-    S_ENDV,
-    S_NODE,
-    S_SLIP,
-    S_THIST,
-    S_TMEAN,
-    S_WORK,
-    W_ENDS,
-    W_ROWS,
-    W_SEGT,
-)
+from bws_mj.plants.mujoco.records import W_ENDS, W_SEGT
 
 
 @numba.njit(cache=True)
-def section_tensions(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, tens, rates):  # pragma: no cover
+def section_tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates):  # pragma: no cover
     """Writes each rope section's tension [N] into tens (3) and its elastic rate [N/s] into
     rates (3), from the drum to the harness: :func:`_tensions` with the rope damping."""
-    _tensions(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, tens, rates, 1.0)
+    _tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates, 1.0)
 
 
 @numba.njit(cache=True)
-def _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds):  # pragma: no cover
+def _ends(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds):  # pragma: no cover
     """Writes each section's straight run [m] and its rate [m/s] into spans (6: lengths, then
     rates) and each pulley's feed r theta + slip [m] and its rate into feeds (4)."""
     for i in range(3):
-        tid = int(pcfg[I_TSPAN0 + i])
+        tid = pc.adr.span[i]
         spans[i] = ten_length[tid]
         spans[3 + i] = ten_velocity[tid]
-    spans[5] += pcfg[P_CZ] * zd  # the mocap torso's motion is not in ten_velocity
-    if pcfg[P_PULLEYS] != 0.0:
-        feeds[0] = pcfg[P_RPM] * qpos[int(pcfg[I_QPM])] + pstate[S_SLIP]
-        feeds[1] = pcfg[P_RPF] * qpos[int(pcfg[I_QPF])] + pstate[S_SLIP + 1]
-        feeds[2] = pcfg[P_RPM] * qvel[int(pcfg[I_VPM])]
-        feeds[3] = pcfg[P_RPF] * qvel[int(pcfg[I_VPF])]
+    spans[5] += pc.cz * zd  # the mocap torso's motion is not in ten_velocity
+    if pc.rope.pulleys != 0.0:
+        feeds[0] = pc.rope.radius[0] * qpos[pc.adr.q_pulley[0]] + ps.slip[0]
+        feeds[1] = pc.rope.radius[1] * qpos[pc.adr.q_pulley[1]] + ps.slip[1]
+        feeds[2] = pc.rope.radius[0] * qvel[pc.adr.v_pulley[0]]
+        feeds[3] = pc.rope.radius[1] * qvel[pc.adr.v_pulley[1]]
     else:
         feeds[0] = 0.0
         feeds[1] = 0.0
         feeds[2] = 0.0
         feeds[3] = 0.0
-
-
-@numba.njit(cache=True)
-def _scratch(pcfg, pstate):  # pragma: no cover - compiled
-    """Returns the scratch of the compiled steps: W_ROWS rows of max(3 n, 10) (n = P_NSEG),
-    a view of pstate's S_WORK (no allocation, and no reference counts in the callback)."""
-    cols = max(3 * int(pcfg[P_NSEG]), 10)
-    return pstate[S_WORK:S_WORK + W_ROWS * cols].reshape((W_ROWS, cols))
 
 
 @numba.njit(cache=True)
@@ -95,26 +53,25 @@ def _spring_tension(k, stretch, rate, tau_d, slack):  # pragma: no cover - compi
 
 
 @numba.njit(cache=True)
-def _segment_geometry(pcfg, pstate, spans, feeds, vnode, segr, segk, sege):  # pragma: no cover
+def _segment_geometry(pc, ps, spans, feeds, vnode, segr, segk, sege):  # pragma: no cover
     """Writes every rope segment's stretch [m], stretch rate [m/s] and stiffness [N/m] into
     sege, segr, segk (3 n each, the order of :func:`_segments`); the nodes' speeds count
     times ``vnode`` (0: the rate the ends and the pulleys' feeds give alone)."""
-    n = int(pcfg[P_NSEG])
+    n = pc.rope.nseg
     sm = feeds[0]
     sf = feeds[1]
     vm = feeds[2]
     vf = feeds[3]
     for i in range(3):
-        if pcfg[P_FIBRE] != 0.0:
-            ea = pcfg[P_FA] + pcfg[P_FB] * pstate[S_TMEAN + i]
+        if pc.rope.fibre != 0.0:
+            ea = pc.rope.fa + pc.rope.fb * ps.t_mean[i]
         else:
-            ea = pcfg[P_EA]
+            ea = pc.rope.ea
         sig = 1.0 if i != 1 else -1.0
         span = spans[i]
         spanv = spans[3 + i]
-        base = S_NODE + i * (MAX_SEG - 1)
-        lref = pcfg[P_LU0 + i] / n
-        arc = pcfg[P_ARC0 + i] / n
+        lref = pc.rope.lu[i] / n
+        arc = pc.rope.arc[i] / n
         for j in range(n):
             s = i * n + j
             lc = lref
@@ -133,31 +90,31 @@ def _segment_geometry(pcfg, pstate, spans, feeds, vnode, segr, segk, sege):  # p
                 elif i == 2:
                     lc += sf
                     lcd += vf
-            if pcfg[P_PERM] > 0.0:
-                lc *= 1.0 + pcfg[P_PERM] * pstate[S_THIST + i]
+            if pc.rope.perm > 0.0:
+                lc *= 1.0 + pc.rope.perm * ps.t_hist[i]
             # Points j and j + 1 as distances from the fixed end (0) to the moving one (span).
             if j == 0:
                 pa = 0.0 if sig > 0.0 else span
                 va = 0.0 if sig > 0.0 else spanv
             else:
-                pa = pstate[base + j - 1]
-                va = vnode * pstate[base + NODE_SLOTS + j - 1]
+                pa = ps.rope.node_x[i, j - 1]
+                va = vnode * ps.rope.node_v[i, j - 1]
             if j == n - 1:
                 pb = span if sig > 0.0 else 0.0
                 vb = spanv if sig > 0.0 else 0.0
             else:
-                pb = pstate[base + j]
-                vb = vnode * pstate[base + NODE_SLOTS + j]
+                pb = ps.rope.node_x[i, j]
+                vb = vnode * ps.rope.node_v[i, j]
             sege[s] = sig * (pb - pa) + arc - lc
             segr[s] = sig * (vb - va) - lcd  # stretch rate, for now
-            ll = lc if pcfg[P_LENDEP] != 0.0 else lref
+            ll = lc if pc.rope.length_dep != 0.0 else lref
             segk[s] = ea / ll
 
 
 @numba.njit(cache=True)
-def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pragma: no cover
+def _segments(pc, ps, spans, feeds, damped, segt, segr, segk, sege):  # pragma: no cover
     """Writes every rope segment's tension [N], elastic rate [N/s], stiffness [N/m] and
-    stretch [m] into segt, segr, segk, sege (3 n each, n = P_NSEG segments per section,
+    stretch [m] into segt, segr, segk, sege (3 n each, n = rope.nseg segments per section,
     segment j of section i at i n + j, from the drum to the harness; n = 1 without rope mass:
     a segment is a section) (docs/rope_model.md, "Sectioned rope", "Rope mass").
 
@@ -170,13 +127,13 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
     pulley carry one tension, their series stiffness times their summed stretch (n = 1: one
     tension along the whole rope, EA / sum(L_i) times the summed stretch).
     """
-    n = int(pcfg[P_NSEG])
-    slack = pcfg[P_SLACK] != 0.0
+    n = pc.rope.nseg
+    slack = pc.slack != 0.0
     # Rope damping b_l as a material property: b_i / k_i = b_l / k_l in every segment.
-    tau_d = damped * pcfg[P_BL] / pcfg[P_KL]
-    _segment_geometry(pcfg, pstate, spans, feeds, 1.0, segr, segk, sege)
+    tau_d = damped * pc.bl / pc.kl
+    _segment_geometry(pc, ps, spans, feeds, 1.0, segr, segk, sege)
     m = 3 * n
-    if pcfg[P_PULLEYS] == 0.0 and n == 1:
+    if pc.rope.pulleys == 0.0 and n == 1:
         comp = 0.0
         stretch = 0.0
         srate = 0.0
@@ -194,7 +151,7 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
     pr0 = 0.0
     pt1 = 0.0
     pr1 = 0.0
-    if pcfg[P_PULLEYS] == 0.0:
+    if pc.rope.pulleys == 0.0:
         for jn in range(2):
             a = jn * n + n - 1
             b = a + 1
@@ -208,7 +165,7 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
                 pr1 = r
     for s in range(m):
         segt[s], segr[s] = _spring_tension(segk[s], sege[s], segr[s], tau_d, slack)
-    if pcfg[P_PULLEYS] == 0.0:
+    if pc.rope.pulleys == 0.0:
         segt[n - 1] = pt0
         segt[n] = pt0
         segr[n - 1] = pr0
@@ -220,47 +177,47 @@ def _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege):  # pr
 
 
 @numba.njit(cache=True)
-def _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, segt, segr,
+def _all_segments(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, damped, segt, segr,
                   segk, sege):  # pragma: no cover
     """Writes every segment's tension, elastic rate, stiffness and stretch (:func:`_segments`)
     at the current state (:func:`_segments_now`)."""
     spans = np.empty(6)
     feeds = np.empty(4)
-    _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, spans, feeds,
+    _segments_now(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, damped, spans, feeds,
                   segt, segr, segk, sege)
 
 
 @numba.njit(cache=True)
-def _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, spans, feeds,
+def _segments_now(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, damped, spans, feeds,
                   segt, segr, segk, sege):  # pragma: no cover
     """Writes every segment's tension, elastic rate, stiffness and stretch (:func:`_segments`)
     at the current state, and the ends it took into spans (6) and feeds (4). With rope mass
-    the ends move at their rates over the step the nodes were last advanced by (S_ENDV), the
+    the ends move at their rates over the step the nodes were last advanced by (rope.end_rates), the
     rates the nodes' own motion came from: MuJoCo's ``ten_velocity`` does not see the
     kinematic torso, and the period's z_p'(t) is not the rate of its path within the period
     (z0 -> z1 linearly), a mismatch that a segment's damping, n times stiffer than its
     section's, would multiply by n."""
-    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
-    if pcfg[P_NSEG] > 1.0:
+    _ends(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
+    if pc.rope.nseg > 1.0:
         for i in range(3):
-            spans[3 + i] = pstate[S_ENDV + i]
-        feeds[2] = pstate[S_ENDV + 3]
-        feeds[3] = pstate[S_ENDV + 4]
-    _segments(pcfg, pstate, spans, feeds, damped, segt, segr, segk, sege)
+            spans[3 + i] = ps.rope.end_rates[i]
+        feeds[2] = ps.rope.feed_rates[0]
+        feeds[3] = ps.rope.feed_rates[1]
+    _segments(pc, ps, spans, feeds, damped, segt, segr, segk, sege)
 
 
 @numba.njit(cache=True)
-def _tensions(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, tens, rates, damped):  # pragma: no cover
+def _tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates, damped):  # pragma: no cover
     """Writes each rope section's tension [N] into tens (3) and its elastic rate [N/s] into
     rates (3), from the drum to the harness (docs/rope_model.md, "Sectioned rope"): the tension
     of its segment at the harness end (:func:`_segments`; without rope mass a section is
     one segment)."""
-    m = 3 * int(pcfg[P_NSEG])
+    m = 3 * pc.rope.nseg
     segt = np.empty(m)
     segr = np.empty(m)
     segk = np.empty(m)
     sege = np.empty(m)
-    _all_segments(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, damped, segt, segr,
+    _all_segments(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, damped, segt, segr,
                   segk, sege)
     n = m // 3
     for i in range(3):
@@ -269,36 +226,35 @@ def _tensions(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, tens, rate
 
 
 @numba.njit(cache=True)
-def capstan_slip(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
+def capstan_slip(pc, ps, work, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no cover
     """Lets the rope slip over each pulley whose tension ratio exceeds exp(mu theta).
 
     The rope on the pulley is massless: while T_b > E T_a (E = exp(mu theta), a the segment
     on the drum side, b on the harness side) it slides towards b until T_b = E T_a
     (Euler-Eytelwein, kinetic = static mu), and the other way for T_a > E T_b; a slack side
     grips nothing. Solved on the elastic tensions (k e, rope damping left out), a few sweeps
-    over both pulleys (they share section 1). The slip is added to pstate S_SLIP (material
+    over both pulleys (they share section 1). The slip is added to ps.slip (material
     moved from a to b [m]).
     """
-    _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd,
-             _scratch(pcfg, pstate))
+    _capstan(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, work)
 
 
 @numba.njit(cache=True)
-def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
-    """:func:`capstan_slip` in the scratch ``work`` (:func:`_scratch`)."""
-    n = int(pcfg[P_NSEG])
+def _capstan(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, work):  # pragma: no cover
+    """:func:`capstan_slip` in the scratch ``work``."""
+    n = pc.rope.nseg
     segt = work[W_SEGT]
     segr = work[W_SEGT + 1]
     segk = work[W_SEGT + 2]
     sege = work[W_SEGT + 3]
     spans = work[W_ENDS, :6]
     feeds = work[W_ENDS, 6:10]
-    slack = pcfg[P_SLACK] != 0.0
+    slack = pc.slack != 0.0
     for _sweep in range(4):
         moved = False
         fresh = False  # the segments are evaluated at the current slips
         for j in range(2):
-            lim = pcfg[P_CAPM + j]
+            lim = pc.rope.capstan[j]
             if lim <= 0.0:
                 continue
             # With rope mass the two pulleys' segments are apart (section 1 has n >= 2
@@ -308,15 +264,15 @@ def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # p
             b = a + 1
             if n == 1:
                 if not fresh:
-                    _segments_now(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, 0.0,
+                    _segments_now(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, 0.0,
                                   spans, feeds, segt, segr, segk, sege)
                     fresh = True
                 ta = segt[a]
                 tb = segt[b]
             else:
                 if not fresh:  # the stretches alone: the elastic tensions of a and b
-                    _ends(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
-                    _segment_geometry(pcfg, pstate, spans, feeds, 0.0, segr, segk, sege)
+                    _ends(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, spans, feeds)
+                    _segment_geometry(pc, ps, spans, feeds, 0.0, segr, segk, sege)
                     fresh = True
                 ta, _ = _spring_tension(segk[a], sege[a], 0.0, 0.0, slack)
                 tb, _ = _spring_tension(segk[b], sege[b], 0.0, 0.0, slack)
@@ -341,7 +297,7 @@ def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # p
                 else:
                     d = -(d0 + (ta - ka * d0 - lim * tb0) / (ka + lim * kb))
             if d != 0.0:
-                pstate[S_SLIP + j] += d
+                ps.slip[j] += d
                 moved = True
                 if n == 1:
                     fresh = False
@@ -350,22 +306,22 @@ def _capstan(pcfg, pstate, qpos, qvel, ten_length, ten_velocity, zd, work):  # p
 
 
 @numba.njit(cache=True)
-def _unstretched_total(pcfg, pstate, qpos):  # pragma: no cover
+def _unstretched_total(pc, ps, qpos):  # pragma: no cover
     """Returns the rope's unstretched length [m]: the sections' together (slip moves rope
     between them, permanent elongation adds to it; the pulleys' feed cancels out)."""
     total = 0.0
     for i in range(3):
-        lc = pcfg[P_LU0 + i]
-        if pcfg[P_PULLEYS] != 0.0:
-            sm = pcfg[P_RPM] * qpos[int(pcfg[I_QPM])] + pstate[S_SLIP]
-            sf = pcfg[P_RPF] * qpos[int(pcfg[I_QPF])] + pstate[S_SLIP + 1]
+        lc = pc.rope.lu[i]
+        if pc.rope.pulleys != 0.0:
+            sm = pc.rope.radius[0] * qpos[pc.adr.q_pulley[0]] + ps.slip[0]
+            sf = pc.rope.radius[1] * qpos[pc.adr.q_pulley[1]] + ps.slip[1]
             if i == 0:
                 lc -= sm
             elif i == 1:
                 lc += sm - sf
             else:
                 lc += sf
-        if pcfg[P_PERM] > 0.0:
-            lc *= 1.0 + pcfg[P_PERM] * pstate[S_THIST + i]
+        if pc.rope.perm > 0.0:
+            lc *= 1.0 + pc.rope.perm * ps.t_hist[i]
         total += lc
     return total
