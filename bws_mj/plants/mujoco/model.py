@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 from importlib import resources
 from pathlib import Path
 
@@ -36,31 +37,24 @@ import numpy as np
 
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet
+from bws_mj.plants.mujoco.model_rope import (
+    PULLEYS,
+    ROPE_SECTION_ACTUATORS,
+    ROPE_SECTIONS,
+    ROPE_SPANS,
+    add_sections,
+    pulley_disc,
+    section_layout,
+)
 
 SCREWS = ("equality", "gear")
 #: Rope models: one spatial tendon (default, the lumped rope's assumptions) or sections.
 ROPES = ("tendon", "sectioned")
 ROPE_LAWS = ("linear", "fibre")
-#: The sectioned rope's sections, from the drum to the harness (issue 16): the straight run
-#: of each is a site-to-site spatial tendon (ROPE_SPANS), the wrapped arcs are split half
-#: and half between the sections on either side of a pulley.
-ROPE_SECTIONS = ("drum_moving", "moving_fixed", "fixed_harness")
-ROPE_SPANS = tuple(f"rope_{name}" for name in ROPE_SECTIONS)
-#: Each pulley the sectioned rope turns: (geom, wheel body, hinge, hinge motor).
-PULLEYS = (
-    ("pulley_moving", "pulley_moving_wheel", "pulley_moving_turn", "pulley_moving_torque"),
-    ("pulley_fixed", "pulley_fixed_wheel", "pulley_fixed_turn", "pulley_fixed_torque"),
-)
-#: Tendon motors through which the plant applies each section's tension to its span.
-ROPE_SECTION_ACTUATORS = tuple(f"rope_{name}_tension" for name in ROPE_SECTIONS)
 
 #: Ball-screw equality: time constant [s] and impedance (docs/mujoco_notes.md section 1: 0.07 um).
 SCREW_SOLREF = (0.002, 1.0)
 SCREW_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
-#: Friction-loss constraint of a pulley bearing: time constant [s] (MuJoCo clamps it to
-#: two physics steps) and impedance; see _add_sections.
-BEARING_SOLREF = (1.0e-4, 1.0)
-BEARING_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 #: Slide joint of the compliant torso and its leg actuator.
 TORSO_JOINT = "torso_z"
 LEG_ACTUATOR = "leg"
@@ -139,57 +133,12 @@ def rotor_inertia_split(params: ParamSet, options: ModelOptions | None = None) -
 
 
 def _patch(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None:
+    """Writes every dynamic number of ``params`` into ``spec`` (the table above) and makes
+    the structural choices of ``options``."""
     dev, mb = params.device, params.multibody
-    r = dev.r_m_per_rad
-    j_rotor, m1 = rotor_inertia_split(params, options)
-
-    t1 = spec.body("trolley1")
-    t1.mass = m1
-    x1 = spec.joint("x1")
-    xw = spec.joint("xw")
     spec.body("trolley2").mass = dev.trolley2_mass_kg
-    rail_f = mb.rail_friction_n if options.friction else 0.0
-    xw.frictionloss = rail_f
-
-    if options.screw == "equality":
-        motor = spec.joint("motor")
-        motor.armature = j_rotor
-        motor.damping = np.array([dev.motor_damping_nms, 0.0, 0.0])
-        motor.frictionloss = mb.screw_friction_nm if options.friction else 0.0
-        eq = spec.equality("ball_screw")
-        data = np.zeros_like(np.asarray(eq.data))
-        data[1] = 1.0 / r
-        eq.data = data
-        eq.solref = np.array(SCREW_SOLREF)
-        eq.solimp = np.array(SCREW_SOLIMP)
-        x1.armature = 0.0
-        x1.damping = np.zeros(3)
-        x1.frictionloss = rail_f
-    else:
-        # No rotor DOF: rotor inertia, damping and friction reflected through the screw.
-        spec.delete(spec.equality("ball_screw"))
-        spec.delete(spec.joint("motor"))
-        act = spec.actuator("servo")
-        act.target = "x1"
-        gear = np.zeros(6)
-        gear[0] = 1.0 / r
-        act.gear = gear
-        x1.armature = j_rotor / (r * r)
-        x1.damping = np.array([dev.motor_damping_nms / (r * r), 0.0, 0.0])
-        x1.frictionloss = rail_f + (mb.screw_friction_nm / r if options.friction else 0.0)
-        for name in ("motor_angle", "motor_velocity"):
-            spec.delete(spec.sensor(name))
-        s = spec.add_sensor()
-        s.name = "motor_angle"
-        s.type = mujoco.mjtSensor.mjSENS_ACTUATORPOS
-        s.objtype = mujoco.mjtObj.mjOBJ_ACTUATOR
-        s.objname = "servo"
-        s = spec.add_sensor()
-        s.name = "motor_velocity"
-        s.type = mujoco.mjtSensor.mjSENS_ACTUATORVEL
-        s.objtype = mujoco.mjtObj.mjOBJ_ACTUATOR
-        s.objname = "servo"
-
+    spec.joint("xw").frictionloss = mb.rail_friction_n if options.friction else 0.0
+    _patch_screw(spec, params, options)
     springs = spec.tendon("springs")
     springs.stiffness = np.array([dev.spring_stiffness_n_per_m, 0.0, 0.0])
     springs.damping = np.array([dev.spring_damping_ns_per_m, 0.0, 0.0])
@@ -199,17 +148,10 @@ def _patch(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None
     rope.stiffness = np.array([dev.rope_stiffness_n_per_m, 0.0, 0.0])
     rope.damping = np.zeros(3)  # tendon damping ignores the deadband: the plant applies it
     if options.rope_damping and options.rope == "tendon":  # sections: in their tensions
-        act = spec.add_actuator()
-        act.name = ROPE_DAMPER_ACTUATOR
-        act.set_to_motor()
-        act.trntype = mujoco.mjtTrn.mjTRN_TENDON
-        act.target = "rope"
-        g = np.zeros(6)
-        g[0] = 1.0
-        act.gear = g
+        _add_motor(spec, ROPE_DAMPER_ACTUATOR, mujoco.mjtTrn.mjTRN_TENDON, "rope")
 
     if options.rope == "sectioned":
-        _add_sections(spec, params, options)
+        add_sections(spec, params, options)
 
     if not options.visual:
         for name in VIEW_TENDONS:
@@ -234,147 +176,65 @@ def _patch(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None
         jz.name = TORSO_JOINT
         jz.type = mujoco.mjtJoint.mjJNT_SLIDE
         jz.axis = np.array([0.0, 0.0, 1.0])
-        act = spec.add_actuator()
-        act.name = LEG_ACTUATOR
-        act.set_to_motor()
-        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.target = TORSO_JOINT
-        g = np.zeros(6)
-        g[0] = 1.0
-        act.gear = g
+        _add_motor(spec, LEG_ACTUATOR, mujoco.mjtTrn.mjTRN_JOINT, TORSO_JOINT)
 
 
-def pulley_disc(spec: mujoco.MjSpec, geom: str, params: ParamSet) -> tuple[float, float, float, float]:
-    """Returns (radius [m], half width [m], mass [kg], axial inertia [kg m^2]) of a pulley of
-    the layout's cylinder ``geom`` in rope.pulley_density_kg_m3: a solid disc, or with
-    rope.pulley_shape sheave a grooved sheave (RopeParams.pulley_mass_inertia)."""
-    g = spec.geom(geom)
-    r, hw = float(g.size[0]), float(g.size[1])
-    mass, inertia = params.rope.pulley_mass_inertia(r, hw)
-    return r, hw, mass, inertia
+def _add_motor(spec: mujoco.MjSpec, name: str, trntype: Any, target: str) -> None:
+    """Adds a motor of gear 1 called ``name`` on the tendon or joint ``target``."""
+    act = spec.add_actuator()
+    act.name = name
+    act.set_to_motor()
+    act.trntype = trntype
+    act.target = target
+    g = np.zeros(6)
+    g[0] = 1.0
+    act.gear = g
 
 
-def _site(body: mujoco.MjsBody, name: str, pos: np.ndarray) -> None:
-    site = body.add_site()
-    site.name = name
-    site.pos = np.asarray(pos, float)
-
-
-def section_layout(spec: mujoco.MjSpec) -> dict[str, np.ndarray]:
-    """Returns the tangent points of the rope on the pulleys, in the frame of each pulley's
-    body, for the layout of bws.xml (runs parallel to the rails, vertical drop), and checks
-    that the layout is that one."""
-    pm, pf = spec.geom("pulley_moving"), spec.geom("pulley_fixed")
-    rm, rf = float(pm.size[0]), float(pf.size[0])
-    cm, cf = np.asarray(pm.pos, float), np.asarray(pf.pos, float)
-    anchor = np.asarray(spec.site("rope_anchor").pos, float)
-    frame_z = float(spec.body("frame").pos[2])
-    t2_z = float(spec.body("trolley2").pos[2])
-    torso_x = float(spec.body("torso").pos[0]) + float(spec.site("harness").pos[0])
-    # Upper run at the top of the moving pulley; lower run at its bottom = top of the fixed
-    # pulley; the drop to the harness from the fixed pulley's -x side.
-    ok = (abs((frame_z + anchor[2]) - (t2_z + cm[2] + rm)) < 1e-9
-          and abs((t2_z + cm[2] - rm) - (frame_z + cf[2] + rf)) < 1e-9
-          and abs(torso_x - (cf[0] - rf)) < 1e-9)
-    if not ok:
-        raise ParameterError(
-            "the sectioned rope needs the layout of mjcf/bws.xml: upper run at the top of "
-            "pulley_moving, lower run from its bottom to the top of pulley_fixed, harness "
-            "vertically below the -x side of pulley_fixed"
-        )
-    return {
-        "moving_top": cm + np.array([0.0, 0.0, rm]),
-        "moving_bottom": cm + np.array([0.0, 0.0, -rm]),
-        "fixed_top": cf + np.array([0.0, 0.0, rf]),
-        "fixed_side": cf + np.array([-rf, 0.0, 0.0]),
-        "arc_moving": np.array(math.pi * rm),  # half wrap
-        "arc_fixed": np.array(0.5 * math.pi * rf),  # quarter wrap
-        "wrap_moving": np.array(math.pi),  # wrap angles [rad]
-        "wrap_fixed": np.array(0.5 * math.pi),
-    }
-
-
-def _add_sections(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None:
-    """Adds the sectioned rope: the straight runs as spatial tendons with a tension motor
-    each, and (with pulley inertia) each pulley as a wheel body turning on a hinge with a
-    torque motor, its inertia from its size and material and its bearing friction."""
-    lay = section_layout(spec)
-    rope = spec.tendon("rope")  # kept as the drawn rope (its length is the total path)
-    rope.stiffness = np.zeros(3)
-    frame, t2 = spec.body("frame"), spec.body("trolley2")
-    _site(t2, "rope_moving_top", lay["moving_top"])
-    _site(t2, "rope_moving_bottom", lay["moving_bottom"])
-    _site(frame, "rope_fixed_top", lay["fixed_top"])
-    _site(frame, "rope_fixed_side", lay["fixed_side"])
-    ends = (("rope_anchor", "rope_moving_top"), ("rope_moving_bottom", "rope_fixed_top"),
-            ("rope_fixed_side", "harness"))
-    gear = np.zeros(6)
-    gear[0] = 1.0
-    for span, act_name, (a, b) in zip(ROPE_SPANS, ROPE_SECTION_ACTUATORS, ends):
-        ten = spec.add_tendon()
-        ten.name = span
-        ten.wrap_site(a)
-        ten.wrap_site(b)
-        act = spec.add_actuator()
-        act.name = act_name
-        act.set_to_motor()
-        act.trntype = mujoco.mjtTrn.mjTRN_TENDON
-        act.target = span
-        act.gear = gear
-    if not (options.pulley_inertia or options.bearing_friction):
+def _patch_screw(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None:
+    """Writes trolley 1 and the ball screw: the rotor DOF and its equality (``equality``),
+    or the rotor folded into trolley 1 through the servo's gear (``gear``)."""
+    dev, mb = params.device, params.multibody
+    r = dev.r_m_per_rad
+    j_rotor, m1 = rotor_inertia_split(params, options)
+    spec.body("trolley1").mass = m1
+    x1 = spec.joint("x1")
+    rail_f = mb.rail_friction_n if options.friction else 0.0
+    if options.screw == "equality":
+        motor = spec.joint("motor")
+        motor.armature = j_rotor
+        motor.damping = np.array([dev.motor_damping_nms, 0.0, 0.0])
+        motor.frictionloss = mb.screw_friction_nm if options.friction else 0.0
+        eq = spec.equality("ball_screw")
+        data = np.zeros_like(np.asarray(eq.data))
+        data[1] = 1.0 / r
+        eq.data = data
+        eq.solref = np.array(SCREW_SOLREF)
+        eq.solimp = np.array(SCREW_SOLIMP)
+        x1.armature = 0.0
+        x1.damping = np.zeros(3)
+        x1.frictionloss = rail_f
         return
-    rp = params.rope
-    for geom, wheel, hinge, motor in PULLEYS:
-        g = spec.geom(geom)
-        parent = t2 if geom == "pulley_moving" else frame
-        r, hw, mass, iax = pulley_disc(spec, geom, params)
-        body = parent.add_body()
-        body.name = wheel
-        body.pos = np.asarray(g.pos, float)
-        body.mass = mass
-        # Axis y (the cylinder's axis); across: a disc's m (3 r^2 + w^2) / 12.
-        cross = mass * (3.0 * r * r + (2.0 * hw) ** 2) / 12.0
-        if rp.pulley_shape != "solid":  # rings about a diameter: I_axial / 2 + m w^2 / 12
-            cross = 0.5 * iax + mass * (2.0 * hw) ** 2 / 12.0
-        body.ipos = np.zeros(3)
-        body.iquat = np.array([1.0, 0.0, 0.0, 0.0])
-        body.inertia = np.array([cross, iax, cross])
-        body.explicitinertial = True
-        j = body.add_joint()
-        j.name = hinge
-        j.type = mujoco.mjtJoint.mjJNT_HINGE
-        j.axis = np.array([0.0, 1.0, 0.0])
-        if options.bearing_friction:
-            j.damping = np.array([rp.bearing_viscous_nms, 0.0, 0.0])
-            j.frictionloss = rp.bearing_friction_nm
-            # MuJoCo's friction loss is a soft constraint: with the default solref (0.02 s)
-            # a slowly turning pulley carries only part of tau_f (measured: 0.145 of 0.2 N m
-            # at 0.05 rad/s); a short time constant makes it saturate (Coulomb) when turning.
-            j.solref_friction = np.array(BEARING_SOLREF)
-            j.solimp_friction = np.array(BEARING_SOLIMP)
-        # A spoke marker so that a picture shows the wheel turning (visual only).
-        disc = body.add_geom()
-        disc.name = f"{wheel}_disc"
-        disc.type = mujoco.mjtGeom.mjGEOM_BOX
-        disc.size = np.array([0.8 * r, 1.1 * hw, 0.1 * r])
-        disc.contype = 0
-        disc.conaffinity = 0
-        disc.group = 1
-        disc.mass = 0.0
-        act = spec.add_actuator()
-        act.name = motor
-        act.set_to_motor()
-        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.target = hinge
-        act.gear = gear
-        if geom == "pulley_moving":
-            # The wheel's mass is part of Table 1's m_w: trolley 2 keeps m_w in all.
-            t2.mass = params.device.trolley2_mass_kg - mass
-            if t2.mass <= 0.0:
-                raise ParameterError(
-                    f"rope.pulley_density_kg_m3 = {rp.pulley_density_kg_m3} gives a moving pulley of "
-                    f"{mass:.4g} kg >= device.trolley2_mass_kg; valid: a pulley lighter than trolley 2"
-                )
+    # No rotor DOF: rotor inertia, damping and friction reflected through the screw.
+    spec.delete(spec.equality("ball_screw"))
+    spec.delete(spec.joint("motor"))
+    act = spec.actuator("servo")
+    act.target = "x1"
+    gear = np.zeros(6)
+    gear[0] = 1.0 / r
+    act.gear = gear
+    x1.armature = j_rotor / (r * r)
+    x1.damping = np.array([dev.motor_damping_nms / (r * r), 0.0, 0.0])
+    x1.frictionloss = rail_f + (mb.screw_friction_nm / r if options.friction else 0.0)
+    for name in ("motor_angle", "motor_velocity"):
+        spec.delete(spec.sensor(name))
+    for name, stype in (("motor_angle", mujoco.mjtSensor.mjSENS_ACTUATORPOS),
+                        ("motor_velocity", mujoco.mjtSensor.mjSENS_ACTUATORVEL)):
+        sensor = spec.add_sensor()
+        sensor.name = name
+        sensor.type = stype
+        sensor.objtype = mujoco.mjtObj.mjOBJ_ACTUATOR
+        sensor.objname = "servo"
 
 
 def rope_rest_length_m(model: mujoco.MjModel) -> float:
