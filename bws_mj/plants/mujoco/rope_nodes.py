@@ -87,19 +87,38 @@ def _nodes_step(pc, ps, spans, feeds, hr, work, pa, pb):  # pragma: no cover
     (:func:`_spring_nodes`)."""
     n = pc.rope.nseg
     m = 3 * n
-    nn = 3 * (n - 1)
     tau_d = pc.bl / pc.kl
     slack = pc.slack != 0.0
-    joined = pc.rope.pulleys == 0.0
+    _nodes_springs(pc, ps, spans, feeds, work, pa, pb, n, tau_d, slack)
+    for _it in range(5):
+        _nodes_system(pc, work, pa, pb, hr, n, tau_d)
+        _thomas(work, 3 * (n - 1))
+        if not slack:
+            break
+        if _taut_again(work, pa, pb, hr, m, tau_d):
+            break
+    for i in range(3):
+        sig = 1.0 if i != 1 else -1.0
+        for j in range(1, n):
+            v = sig * work[R_W1, i * (n - 1) + j - 1]
+            ps.rope.node_v[i, j - 1] = v
+            ps.rope.node_x[i, j - 1] += hr * v
+
+
+@numba.njit(cache=True, inline="always")
+def _nodes_springs(pc, ps, spans, feeds, work, pa, pb, n, tau_d, slack):  # pragma: no cover
+    """Writes each spring's stretch, end rate and stiffness (the segments beside a massless
+    pulley joined into one), the nodes' speeds along the rope at the step's start, and the
+    taut set there into ``work`` (:func:`_nodes_step`)."""
+    m = 3 * n
     _segment_geometry(pc, ps, spans, feeds, 0.0, work[R_Q], work[R_K], work[R_E])
-    if joined:  # a massless pulley: the segments beside it are one spring
+    if pc.rope.pulleys == 0.0:  # a massless pulley: the segments beside it are one spring
         for jn in range(2):
             a = jn * n + n - 1
             work[R_K, a] = 1.0 / (1.0 / work[R_K, a] + 1.0 / work[R_K, a + 1])
             work[R_E, a] += work[R_E, a + 1]
             work[R_Q, a] += work[R_Q, a + 1]
             work[R_K, a + 1] = 0.0
-    # The nodes' speeds along the rope at the step's start, and the taut set there.
     for i in range(3):
         sig = 1.0 if i != 1 else -1.0
         for j in range(1, n):
@@ -115,65 +134,73 @@ def _nodes_step(pc, ps, spans, feeds, hr, work, pa, pb):  # pragma: no cover
             rate -= work[R_W0, int(pa[s])]
         taut = work[R_E, s] > 0.0 and work[R_E, s] + tau_d * rate > 0.0
         work[R_TAUT, s] = 1.0 if not slack or taut else 0.0
-    for _it in range(5):
-        for i in range(3):
-            mass = pc.rope.rho_a * pc.rope.lu[i] / n
-            gs = hr * (1.0 if i != 1 else -1.0) * pc.rope.g_along[i]
-            for j in range(1, n):
-                p = i * (n - 1) + j - 1
-                work[R_DIAG, p] = mass
-                work[R_UP, p] = 0.0
-                work[R_LO, p] = 0.0
-                work[R_RHS, p] = mass * (work[R_W0, p] + gs)
-        for s in range(m):
-            if work[R_TAUT, s] == 0.0:
-                continue
-            hc = hr * work[R_K, s] * (hr + tau_d)
-            ht0 = hr * work[R_K, s] * (work[R_E, s] + tau_d * work[R_Q, s])
-            ia = int(pa[s])
-            ib = int(pb[s])
-            if ia >= 0:
-                work[R_DIAG, ia] += hc
-                work[R_RHS, ia] += ht0
-                if ib >= 0:
-                    work[R_UP, ia] -= hc
-            if ib >= 0:
-                work[R_DIAG, ib] += hc
-                work[R_RHS, ib] -= ht0
-                if ia >= 0:
-                    work[R_LO, ib] -= hc
-        # Thomas algorithm (diagonally dominant: the masses are on the diagonal).
-        for p in range(1, nn):
-            f = work[R_LO, p] / work[R_DIAG, p - 1]
-            work[R_DIAG, p] -= f * work[R_UP, p - 1]
-            work[R_RHS, p] -= f * work[R_RHS, p - 1]
-        work[R_W1, nn - 1] = work[R_RHS, nn - 1] / work[R_DIAG, nn - 1]
-        for p in range(nn - 2, -1, -1):
-            work[R_W1, p] = (work[R_RHS, p] - work[R_UP, p] * work[R_W1, p + 1]) / work[R_DIAG, p]
-        if not slack:
-            break
-        same = True
-        for s in range(m):
-            if work[R_K, s] == 0.0:
-                continue
-            dw = 0.0
-            if int(pb[s]) >= 0:
-                dw += work[R_W1, int(pb[s])]
-            if int(pa[s]) >= 0:
-                dw -= work[R_W1, int(pa[s])]
-            e1 = work[R_E, s] + hr * dw
-            taut = 1.0 if e1 > 0.0 and e1 + tau_d * (work[R_Q, s] + dw) > 0.0 else 0.0
-            if taut != work[R_TAUT, s]:
-                work[R_TAUT, s] = taut
-                same = False
-        if same:
-            break
+
+
+@numba.njit(cache=True, inline="always")
+def _nodes_system(pc, work, pa, pb, hr, n, tau_d):  # pragma: no cover
+    """Writes the nodes' tridiagonal system of one backward-Euler step of hr [s] (diagonal,
+    upper, lower, right side) with the taut springs of ``work`` (:func:`_nodes_step`)."""
     for i in range(3):
-        sig = 1.0 if i != 1 else -1.0
+        mass = pc.rope.rho_a * pc.rope.lu[i] / n
+        gs = hr * (1.0 if i != 1 else -1.0) * pc.rope.g_along[i]
         for j in range(1, n):
-            v = sig * work[R_W1, i * (n - 1) + j - 1]
-            ps.rope.node_v[i, j - 1] = v
-            ps.rope.node_x[i, j - 1] += hr * v
+            p = i * (n - 1) + j - 1
+            work[R_DIAG, p] = mass
+            work[R_UP, p] = 0.0
+            work[R_LO, p] = 0.0
+            work[R_RHS, p] = mass * (work[R_W0, p] + gs)
+    for s in range(3 * n):
+        if work[R_TAUT, s] == 0.0:
+            continue
+        hc = hr * work[R_K, s] * (hr + tau_d)
+        ht0 = hr * work[R_K, s] * (work[R_E, s] + tau_d * work[R_Q, s])
+        ia = int(pa[s])
+        ib = int(pb[s])
+        if ia >= 0:
+            work[R_DIAG, ia] += hc
+            work[R_RHS, ia] += ht0
+            if ib >= 0:
+                work[R_UP, ia] -= hc
+        if ib >= 0:
+            work[R_DIAG, ib] += hc
+            work[R_RHS, ib] -= ht0
+            if ia >= 0:
+                work[R_LO, ib] -= hc
+
+
+@numba.njit(cache=True, inline="always")
+def _thomas(work, nn):  # pragma: no cover - compiled
+    """Solves the tridiagonal system of ``work`` for the nodes' speeds at the step's end
+    (row R_W1) by the Thomas algorithm (diagonally dominant: the masses are on the
+    diagonal)."""
+    for p in range(1, nn):
+        f = work[R_LO, p] / work[R_DIAG, p - 1]
+        work[R_DIAG, p] -= f * work[R_UP, p - 1]
+        work[R_RHS, p] -= f * work[R_RHS, p - 1]
+    work[R_W1, nn - 1] = work[R_RHS, nn - 1] / work[R_DIAG, nn - 1]
+    for p in range(nn - 2, -1, -1):
+        work[R_W1, p] = (work[R_RHS, p] - work[R_UP, p] * work[R_W1, p + 1]) / work[R_DIAG, p]
+
+
+@numba.njit(cache=True, inline="always")
+def _taut_again(work, pa, pb, hr, m, tau_d):  # pragma: no cover - compiled
+    """Returns True when the taut set of ``work`` holds at the step's end; else writes the
+    new set (a slack rope, :func:`_nodes_step`)."""
+    same = True
+    for s in range(m):
+        if work[R_K, s] == 0.0:
+            continue
+        dw = 0.0
+        if int(pb[s]) >= 0:
+            dw += work[R_W1, int(pb[s])]
+        if int(pa[s]) >= 0:
+            dw -= work[R_W1, int(pa[s])]
+        e1 = work[R_E, s] + hr * dw
+        taut = 1.0 if e1 > 0.0 and e1 + tau_d * (work[R_Q, s] + dw) > 0.0 else 0.0
+        if taut != work[R_TAUT, s]:
+            work[R_TAUT, s] = taut
+            same = False
+    return same
 
 
 @numba.njit(cache=True)
