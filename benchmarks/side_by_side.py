@@ -11,7 +11,12 @@ load. The probes use only the public API both trees share:
 - ``mujoco``: closed-loop steps per second on the MuJoCo plant (Table 1 gains at 500 kHz,
   one physics step per period, 200k steps) against raw ``mj_step`` steps per second of the
   same model, five pairs interleaved in one process, by process CPU time (wall time on this
-  shared machine varies by 2x between runs); medians, and the median of the pair ratios.
+  shared machine varies by 2x between runs); medians, and the median of the pair ratios;
+- ``sectioned``: the sectioned rope with every rope effect (fibre law, turning pulleys with
+  bearing friction, capstan slip, length-dependent stiffness, rope mass, permanent
+  elongation, rope damping) in the closed loop of the ``rate_2khz_rope`` gain set at 2 kHz
+  (10 physics substeps a period), a 4 s run three times in one process: the median process
+  CPU time [s] and physics steps per second by it.
 
     python benchmarks/side_by_side.py --before /tmp/base --after . [--repeats 5]
 
@@ -49,6 +54,27 @@ if which in ("lumped", "adaptive"):
     simulate(p, Scenario("constant", "full", 20.0), ctl, control_rate_hz=500e3, progress=False)
     print(json.dumps({f"{which}_wall_s": time.perf_counter() - t0,
                       f"{which}_cpu_s": time.thread_time() - c0}))
+elif which == "sectioned":
+    import statistics
+    from bws_mj.params import load_params
+    gs = load_params("rate_2khz_rope")
+    opts = dict(rope="sectioned", rope_law="fibre", pulley_inertia=True, bearing_friction=True,
+                capstan_slip=True, length_stiffness=True, rope_mass=True,
+                permanent_elongation=True, rope_damping=True)
+    def run(duration_s):
+        return simulate(gs, Scenario("constant", "full", duration_s), "model-based",
+                        plant="mujoco", control_rate_hz=2000.0, progress=False,
+                        plant_options=opts)
+    run(0.01)
+    cpu = []
+    for _ in range(3):
+        c0 = time.process_time()
+        r = run(4.0)
+        cpu.append(time.process_time() - c0)
+    assert r.metrics["ended"] == "completed", r.metrics["ended"]
+    steps = 4.0 * 2000.0 * MujocoPlant(gs, 1 / 2000.0, **opts).substeps
+    print(json.dumps({"sectioned_cpu_s": statistics.median(cpu),
+                      "sectioned_steps_per_s": steps / statistics.median(cpu)}))
 else:
     import statistics
     n = 200_000
@@ -86,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--python-before", default=None)
     ap.add_argument("--python-after", default=None)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--probes", default="lumped,mujoco")
+    ap.add_argument("--probes", default="lumped,mujoco",
+                    help="comma-separated: lumped, adaptive, mujoco, sectioned")
     args = ap.parse_args(argv)
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     pythons = {k: (getattr(args, f"python_{k}") or str(v / ".venv" / "bin" / "python"))
@@ -100,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         for key in keys:
             med = {k: statistics.median(r[key] for r in runs[k]) for k in runs}
             vals = {k: ", ".join(f"{r[key]:.4g}" for r in runs[k]) for k in runs}
-            print(f"{which:7s} {key:18s} before {med['before']:.4g} ({vals['before']}) | after "
+            print(f"{which:9s} {key:21s} before {med['before']:.4g} ({vals['before']}) | after "
                   f"{med['after']:.4g} ({vals['after']}) | after/before {med['after'] / med['before']:.3f}"
                   f" | median of {args.repeats}, alternating")
         sys.stdout.flush()
