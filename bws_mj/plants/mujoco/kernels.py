@@ -304,3 +304,25 @@ class MujocoKernels(NamedTuple):
     plant: Any
     sense: Any = sense
     forces: Any = None
+
+
+# ---- entry points for Python callers: the records as arrays of one (numba types an array
+# of records from its cached fingerprint in ~0.5 us; a record scalar costs ~10 us a call)
+@numba.njit(cache=True)
+def measure_from_py(config, state, work, qpos, qvel, ten_length, ten_velocity, zp, k, out):  # pragma: no cover
+    """:func:`plant_measure` on the plant's records ``config``, ``state`` (shape (1,))."""
+    plant_measure(config[0], state[0], work, qpos, qvel, ten_length, ten_velocity, zp, k, out)
+
+
+@numba.njit(cache=True)
+def forces_from_py(config, state, work, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd,
+                   zdd, t):  # pragma: no cover
+    """:func:`plant_forces` on the plant's records ``config``, ``state`` (shape (1,))."""
+    plant_forces(config[0], state[0], work, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc,
+                 zd, zdd, t)
+
+
+@numba.njit(cache=True)
+def extras_from_py(config, state, qpos, qvel, mocap_pos, ten_length, ten_velocity, zp, extra):  # pragma: no cover
+    """:func:`plant_extras` on the plant's records ``config``, ``state`` (shape (1,))."""
+    plant_extras(config[0], state[0], qpos, qvel, mocap_pos, ten_length, ten_velocity, zp, extra)

@@ -32,9 +32,10 @@ from bws_mj.plants.mujoco.config import make_config
 from bws_mj.plants.mujoco.effects import EFFECTS, options_from, substeps_for
 from bws_mj.plants.mujoco.kernels import (
     MujocoKernels,
-    plant_extras,
+    extras_from_py,
+    forces_from_py,
+    measure_from_py,
     plant_forces,
-    plant_measure,
     rope_force,
     section_tensions,
     sense,
@@ -179,7 +180,7 @@ class MujocoPlant:
             d.mocap_pos.reshape(-1)[pc["adr"]["mocap_z"]] = pc["z_nom"] + self._zp[0]
         mujoco.mj_step1(m, d)
         out = np.zeros(4)
-        plant_measure(pc, self.state[0], self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
+        measure_from_py(self.config, self.state, self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
                       self._zp, self._k, out)
         self._measured = True
         return out
@@ -189,7 +190,7 @@ class MujocoPlant:
         m, d, pc = self.model, self.data, self.config[0]
         n = self.substeps
         mocap = d.mocap_pos.reshape(-1)
-        ps = self.state[0]
+        cfg, st = self.config, self.state
         compliant, mz, znom = pc["compliant"], pc["adr"]["mocap_z"], pc["z_nom"]
         for j in range(n):
             if j > 0 or not self._measured:
@@ -197,8 +198,9 @@ class MujocoPlant:
                     mocap[mz] = znom + (z0 + (z1 - z0) * j / n)
                 mujoco.mj_step1(m, d)
             zc = z0 + (z1 - z0) * j / n
-            plant_forces(pc, ps, self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity, d.ctrl,
-                         float(u), zc, self._zp[1], self._zp[2], (self._k + j / n) * self.period_s)
+            forces_from_py(cfg, st, self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
+                           d.ctrl, float(u), zc, self._zp[1], self._zp[2],
+                           (self._k + j / n) * self.period_s)
             mujoco.mj_step2(m, d)
         self._measured = False
         self._k += 1
@@ -208,7 +210,7 @@ class MujocoPlant:
         and with the sectioned rope its state after them (bws_mj.signals.PLANT_STATE)."""
         extra = np.zeros(4 + (len(PLANT_STATE) if self.log_signals else 0))
         d = self.data
-        plant_extras(self.config[0], self.state[0], d.qpos, d.qvel, d.mocap_pos.reshape(-1), d.ten_length,
+        extras_from_py(self.config, self.state, d.qpos, d.qvel, d.mocap_pos.reshape(-1), d.ten_length,
                      d.ten_velocity, self._zp, extra)
         return extra
 
