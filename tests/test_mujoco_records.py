@@ -24,9 +24,7 @@ def _leaves(dtype: np.dtype) -> list[str]:
 
 
 def _field(dtype: np.dtype, path: str) -> np.dtype:
-    for part in path.split("."):
-        dtype = dtype.fields[part][0]
-    return dtype
+    return R.field_dtype(dtype, path)
 
 
 @pytest.mark.parametrize("dtype", [R.CONFIG, R.STATE], ids=["config", "state"])

@@ -162,16 +162,31 @@ DOCS: dict[str, str] = {
 }
 
 
+def _sub(dtype: np.dtype, name: str) -> tuple[np.dtype, int]:
+    """Returns (dtype, byte offset) of the field ``name`` of the record ``dtype``."""
+    if dtype.fields is None:
+        raise KeyError(f"{name}: {dtype} is not a record")
+    entry = dtype.fields[name]
+    return entry[0], int(entry[1])
+
+
 def fields(dtype: np.dtype, prefix: str = "") -> list[str]:
     """Returns every field's path in ``dtype`` (``"rope.node_x"``), nested records' too."""
     out = []
     for name in dtype.names or ():
-        sub = dtype.fields[name][0]
+        sub = _sub(dtype, name)[0]
         path = prefix + name
         out.append(path)
         if sub.names:
             out += fields(sub, path + ".")
     return out
+
+
+def field_dtype(dtype: np.dtype, path: str) -> np.dtype:
+    """Returns the dtype (with its shape) of the field ``path`` of the record ``dtype``."""
+    for part in path.split("."):
+        dtype = _sub(dtype, part)[0]
+    return dtype
 
 
 def new(dtype: np.dtype) -> np.ndarray:
@@ -181,7 +196,8 @@ def new(dtype: np.dtype) -> np.ndarray:
 
 def flat(state: np.ndarray) -> np.ndarray:
     """Returns the live float64 view of a :data:`STATE` record array (shape (1,)), one vector
-    in the order of :func:`flat_index`."""
+    in the order of :func:`flat_index` (every STATE field is float64, without padding:
+    tests/test_mujoco_records.py)."""
     if state.dtype != STATE:
         raise TypeError("flat() views a STATE record")
     return state.view(F8)
@@ -191,24 +207,14 @@ def flat_index(path: str, index: Any = ()) -> int:
     """Returns where element ``index`` of the state field ``path`` lies in :func:`flat`."""
     dt, off = STATE, 0
     for part in path.split("."):
-        sub, o = dt.fields[part][:2]
+        dt, o = _sub(dt, part)
         off += o
-        dt = sub
-    shape = dt.shape
-    if shape:
-        off += int(np.ravel_multi_index(np.atleast_1d(index), shape)) * 8 if index != () else 0
+    if dt.shape and index != ():
+        off += int(np.ravel_multi_index(tuple(np.atleast_1d(index)), dt.shape)) * 8
     return off // 8
 
 
 def flat_slots(path: str) -> list[int]:
     """Returns every element's index of the state field ``path`` in :func:`flat`."""
-    dt = STATE
-    for part in path.split("."):
-        dt = dt.fields[part][0]
     first = flat_index(path)
-    return list(range(first, first + max(1, int(np.prod(dt.shape)))))
-
-
-assert STATE.itemsize == 8 * sum(
-    max(1, int(np.prod(STATE.fields[n][0].shape))) for n in STATE.names if n != "rope"
-) + ROPE_STATE.itemsize  # no padding: flat() is every field, each once
+    return list(range(first, first + max(1, int(np.prod(field_dtype(STATE, path).shape)))))
