@@ -2,8 +2,8 @@
 
 The lumped plant on an O(1) device (r, masses and stiffnesses near 1, so that no term hides
 behind r = 8e-4 m/rad), measured with the torso away from 0; the MuJoCo plant's kernels on
-synthetic configuration and state records (records.CONFIG, records.STATE) (no model needed), each branch at inputs that decide it;
-the capstan slip over each pulley on its own.
+synthetic configuration and state records (records.CONFIG, records.STATE; no model needed),
+each branch at inputs that decide it; the capstan slip over each pulley on its own.
 """
 
 from __future__ import annotations
@@ -128,7 +128,8 @@ def _pcfg(**fields):
     pc = R.new(R.CONFIG)[0]
     pc["kl"], pc["l0"], pc["torque_limit"], pc["r"] = 2.0, 1.0, np.inf, 0.5
     pc["adr"]["rope"], pc["adr"]["q_motor"], pc["adr"]["v_motor"] = 1, 2, 3
-    pc["adr"]["q_x1"], pc["adr"]["q_xw"], pc["adr"]["q_torso"], pc["adr"]["v_torso"], pc["adr"]["mocap_z"] = 4, 5, 6, 6, 2
+    adr = pc["adr"]
+    adr["q_x1"], adr["q_xw"], adr["q_torso"], adr["v_torso"], adr["mocap_z"] = 4, 5, 6, 6, 2
     pc["adr"]["act_servo"], pc["adr"]["act_damp"], pc["adr"]["act_leg"] = 0, -1, -1
     pc["fall_t"] = -1.0
     for path, v in fields.items():

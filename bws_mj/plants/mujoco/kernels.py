@@ -115,7 +115,8 @@ def rope_force(pc, ps, qpos, qvel, ten_length, ten_velocity, zd):  # pragma: no 
 
 
 @numba.njit(cache=True)
-def plant_measure(pc, ps, work, qpos, qvel, ten_length, ten_velocity, zp, k, out):  # pragma: no cover
+def plant_measure(pc, ps, work, qpos, qvel, ten_length, ten_velocity, zp, k,
+                  out):  # pragma: no cover
     """Writes [theta_a rad, theta_a' rad/s, F N, F' N/s] as the controller sees them into out.
 
     Applies the force-sensor noise, quantization and the one-sample delay when enabled.
@@ -159,7 +160,8 @@ def plant_measure(pc, ps, work, qpos, qvel, ten_length, ten_velocity, zp, k, out
 
 
 @numba.njit(cache=True)
-def plant_forces(pc, ps, work, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd, zdd, t):  # pragma: no cover
+def plant_forces(pc, ps, work, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc, zd, zdd,
+                 t):  # pragma: no cover
     """Writes the actuator inputs of one physics step (at time t [s]) into ctrl.
 
     Servo torque u [N m] (clipped with the torque limit); the rope damping force (only
@@ -237,7 +239,8 @@ def plant_forces(pc, ps, work, qpos, qvel, ten_length, ten_velocity, ctrl, u, zc
 
 
 @numba.njit(cache=True)
-def plant_extras(pc, ps, qpos, qvel, mocap_pos, ten_length, ten_velocity, zp, extra):  # pragma: no cover
+def plant_extras(pc, ps, qpos, qvel, mocap_pos, ten_length, ten_velocity, zp,
+                 extra):  # pragma: no cover
     """Writes [torso_z_m, trolley1_x_m, trolley2_x_m, true rope force N] into extra, and
     with the sectioned rope, where extra has room, its state after them (:func:`rope_state`).
 
@@ -299,7 +302,8 @@ def sense(plant, k, zp, meas4, extra):  # pragma: no cover - compiled
 
 class MujocoKernels(NamedTuple):
     """Returns what the loop's MuJoCo driver needs of a plant: the plant (its model, data,
-    ``config``, ``state``, ``work``, ``substeps``) and its compiled :func:`sense` and :func:`plant_forces`."""
+    ``config``, ``state``, ``work``, ``substeps``) and its compiled :func:`sense` and
+    :func:`plant_forces`."""
 
     plant: Any
     sense: Any = sense
@@ -309,7 +313,8 @@ class MujocoKernels(NamedTuple):
 # ---- entry points for Python callers: the records as arrays of one (numba types an array
 # of records from its cached fingerprint in ~0.5 us; a record scalar costs ~10 us a call)
 @numba.njit(cache=True)
-def measure_from_py(config, state, work, qpos, qvel, ten_length, ten_velocity, zp, k, out):  # pragma: no cover
+def measure_from_py(config, state, work, qpos, qvel, ten_length, ten_velocity, zp, k,
+                    out):  # pragma: no cover
     """:func:`plant_measure` on the plant's records ``config``, ``state`` (shape (1,))."""
     plant_measure(config[0], state[0], work, qpos, qvel, ten_length, ten_velocity, zp, k, out)
 
@@ -323,6 +328,8 @@ def forces_from_py(config, state, work, qpos, qvel, ten_length, ten_velocity, ct
 
 
 @numba.njit(cache=True)
-def extras_from_py(config, state, qpos, qvel, mocap_pos, ten_length, ten_velocity, zp, extra):  # pragma: no cover
+def extras_from_py(config, state, qpos, qvel, mocap_pos, ten_length, ten_velocity, zp,
+                   extra):  # pragma: no cover
     """:func:`plant_extras` on the plant's records ``config``, ``state`` (shape (1,))."""
-    plant_extras(config[0], state[0], qpos, qvel, mocap_pos, ten_length, ten_velocity, zp, extra)
+    plant_extras(config[0], state[0], qpos, qvel, mocap_pos, ten_length, ten_velocity, zp,
+                 extra)

@@ -180,8 +180,8 @@ class MujocoPlant:
             d.mocap_pos.reshape(-1)[pc["adr"]["mocap_z"]] = pc["z_nom"] + self._zp[0]
         mujoco.mj_step1(m, d)
         out = np.zeros(4)
-        measure_from_py(self.config, self.state, self.work, d.qpos, d.qvel, d.ten_length, d.ten_velocity,
-                      self._zp, self._k, out)
+        measure_from_py(self.config, self.state, self.work, d.qpos, d.qvel, d.ten_length,
+                        d.ten_velocity, self._zp, self._k, out)
         self._measured = True
         return out
 
@@ -210,8 +210,8 @@ class MujocoPlant:
         and with the sectioned rope its state after them (bws_mj.signals.PLANT_STATE)."""
         extra = np.zeros(4 + (len(PLANT_STATE) if self.log_signals else 0))
         d = self.data
-        extras_from_py(self.config, self.state, d.qpos, d.qvel, d.mocap_pos.reshape(-1), d.ten_length,
-                     d.ten_velocity, self._zp, extra)
+        extras_from_py(self.config, self.state, d.qpos, d.qvel, d.mocap_pos.reshape(-1),
+                       d.ten_length, d.ten_velocity, self._zp, extra)
         return extra
 
     def set_generalized_state(self, phi_rad: float, x_w_m: float, phi_dot_rad_per_s: float,
@@ -248,7 +248,8 @@ class MujocoPlant:
     def rope_force_n(self) -> float:
         """Returns the true rope tension [N] of the current state (after measure or mj_forward)."""
         d, pc = self.data, self.config[0]
-        f, _ = rope_force(pc, self.state[0], d.qpos, d.qvel, d.ten_length, d.ten_velocity, self._zp[1])
+        f, _ = rope_force(pc, self.state[0], d.qpos, d.qvel, d.ten_length, d.ten_velocity,
+                          self._zp[1])
         return float(f)
 
     def section_tensions_n(self) -> np.ndarray:

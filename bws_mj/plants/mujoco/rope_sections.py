@@ -12,7 +12,8 @@ from bws_mj.plants.mujoco.records import W_ENDS, W_SEGT
 
 
 @numba.njit(cache=True)
-def section_tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates):  # pragma: no cover
+def section_tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens,
+                     rates):  # pragma: no cover
     """Writes each rope section's tension [N] into tens (3) and its elastic rate [N/s] into
     rates (3), from the drum to the harness: :func:`_tensions` with the rope damping."""
     _tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates, 1.0)
@@ -207,7 +208,8 @@ def _segments_now(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, damped, span
 
 
 @numba.njit(cache=True)
-def _tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates, damped):  # pragma: no cover
+def _tensions(pc, ps, qpos, qvel, ten_length, ten_velocity, zd, tens, rates,
+              damped):  # pragma: no cover
     """Writes each rope section's tension [N] into tens (3) and its elastic rate [N/s] into
     rates (3), from the drum to the harness (docs/rope_model.md, "Sectioned rope"): the tension
     of its segment at the harness end (:func:`_segments`; without rope mass a section is
