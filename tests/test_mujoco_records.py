@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import inspect
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ import pytest
 from bws_mj.loop import mujoco_driver as MD
 from bws_mj.params import ParamSet
 from bws_mj.plants.mujoco import kernels, records as R, rope_nodes, rope_sections
+from bws_mj.plants.mujoco.model import PULLEYS, ROPE_SECTION_ACTUATORS, ROPE_SPANS
 from bws_mj.plants.mujoco.plant import MujocoPlant
 
 COMPILED = "\n".join(inspect.getsource(m) for m in (kernels, rope_sections, rope_nodes, MD))
@@ -88,8 +90,6 @@ def test_each_address_is_the_models_own(opts):
     assert adr["act_servo"] == m.actuator("servo").id
     assert pc["seed"] == 5 and pc["substeps"] == pl.substeps
     if opts.get("rope") == "sectioned":
-        from bws_mj.plants.mujoco.model import PULLEYS, ROPE_SECTION_ACTUATORS, ROPE_SPANS
-
         assert pc["rope"]["on"] == 1.0 and pc["rope"]["h"] == pl.timestep_s
         assert list(adr["span"]) == [m.tendon(s).id for s in ROPE_SPANS]
         assert list(adr["act_section"]) == [m.actuator(a).id for a in ROPE_SECTION_ACTUATORS]
@@ -111,3 +111,12 @@ def test_state_arrays_are_the_live_state_not_config_or_scratch():
     assert set(arrays) == {"state"} and arrays["state"] is pl.state
     pl.measure(np.zeros(3))
     assert arrays["state"][0]["held"] == 1.0  # the delay's held measurement is in it
+
+
+def test_no_star_import_or_re_export_in_the_plant():
+    """The plant's modules import what they use, by name: no ``import *``, no ``X as X``."""
+    folder = Path(kernels.__file__).parent
+    for path in [*folder.glob("*.py"), Path(MD.__file__)]:
+        text = path.read_text()
+        assert "import *" not in text, path.name
+        assert not re.search(r"\b(\w+) as \1\b", text), path.name
