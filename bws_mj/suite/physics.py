@@ -33,7 +33,7 @@ from dm_control.mujoco import wrapper
 from dm_control.rl.control import PhysicsError
 
 from bws_mj.errors import ScenarioError
-from bws_mj.plants.mujoco.kernels import rope_tension
+from bws_mj.plants.mujoco.kernels import rope_tension_from_py
 from bws_mj.plants.mujoco.model import TORSO_JOINT
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import torso
@@ -187,9 +187,9 @@ class Physics(mujoco.Physics):
     def rope_force(self) -> float:
         """Returns the true rope tension [N] (tendon ``rope``, before any sensor effect)."""
         length = self.named.data.ten_length["rope"]
-        pc = self._plant.config[0]
-        rate = self.named.data.ten_velocity["rope"] + pc["cz"] * self._zp[1]
-        f, _ = rope_tension(pc, float(length), float(rate))
+        cfg = self._plant.config
+        rate = self.named.data.ten_velocity["rope"] + cfg[0]["cz"] * self._zp[1]
+        f, _ = rope_tension_from_py(cfg, float(length), float(rate))
         return float(f)
 
     def measured_force(self) -> float:

@@ -333,3 +333,9 @@ def extras_from_py(config, state, qpos, qvel, mocap_pos, ten_length, ten_velocit
     """:func:`plant_extras` on the plant's records ``config``, ``state`` (shape (1,))."""
     plant_extras(config[0], state[0], qpos, qvel, mocap_pos, ten_length, ten_velocity, zp,
                  extra)
+
+
+@numba.njit(cache=True)
+def rope_tension_from_py(config, length_m, rate_m_per_s):  # pragma: no cover - compiled
+    """:func:`rope_tension` on the plant's record ``config`` (shape (1,))."""
+    return rope_tension(config[0], length_m, rate_m_per_s)

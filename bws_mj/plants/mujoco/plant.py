@@ -131,6 +131,12 @@ class MujocoPlant:
                                   timestep_s=self.timestep_s,
                                   gear=self.model_options.screw == "gear")
         self.state = records.new(records.STATE)
+        # What the Python steps read of the configuration each call (a record field read
+        # from Python costs ~0.5 us; these are fixed for the plant's life).
+        pc = self.config[0]
+        self._kinematic = bool(pc["compliant"] == 0.0)
+        self._mocap_z = int(pc["adr"]["mocap_z"])
+        self._z_nom = pc["z_nom"]
         self.work = np.zeros((records.W_ROWS, records.W_COLS))
         self._zp = np.zeros(3)
         self._k = 0
@@ -174,10 +180,10 @@ class MujocoPlant:
 
     def measure(self, zp: np.ndarray) -> np.ndarray:
         """Returns [theta_a, theta_a', theta_p, theta_p'] (rad, rad/s, N, N/s) at the torso motion zp."""
-        m, d, pc = self.model, self.data, self.config[0]
+        m, d = self.model, self.data
         self._zp = np.asarray(zp, float).copy()
-        if pc["compliant"] == 0.0:
-            d.mocap_pos.reshape(-1)[pc["adr"]["mocap_z"]] = pc["z_nom"] + self._zp[0]
+        if self._kinematic:
+            d.mocap_pos.reshape(-1)[self._mocap_z] = self._z_nom + self._zp[0]
         mujoco.mj_step1(m, d)
         out = np.zeros(4)
         measure_from_py(self.config, self.state, self.work, d.qpos, d.qvel, d.ten_length,
@@ -187,14 +193,14 @@ class MujocoPlant:
 
     def advance(self, u: float, z0: float, z1: float) -> None:
         """Advances one control period with torque u [N m] held and the torso moved z0 -> z1 [m]."""
-        m, d, pc = self.model, self.data, self.config[0]
+        m, d = self.model, self.data
         n = self.substeps
         mocap = d.mocap_pos.reshape(-1)
         cfg, st = self.config, self.state
-        compliant, mz, znom = pc["compliant"], pc["adr"]["mocap_z"], pc["z_nom"]
+        mz, znom = self._mocap_z, self._z_nom
         for j in range(n):
             if j > 0 or not self._measured:
-                if compliant == 0.0:
+                if self._kinematic:
                     mocap[mz] = znom + (z0 + (z1 - z0) * j / n)
                 mujoco.mj_step1(m, d)
             zc = z0 + (z1 - z0) * j / n
