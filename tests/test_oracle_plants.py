@@ -123,7 +123,7 @@ def test_kernels_are_refused_for_a_subclass_that_redefines_a_step():
 
 # -- the MuJoCo plant's kernels on synthetic arrays ---------------------------------------
 
-def _pcfg(**fields):
+def _config(**fields):
     """Returns a configuration record with the fields given by path ("rope.lu": [...])."""
     pc = R.new(R.CONFIG)[0]
     pc["kl"], pc["l0"], pc["torque_limit"], pc["r"] = 2.0, 1.0, np.inf, 0.5
@@ -165,7 +165,7 @@ def _arrays():
 
 @pytest.mark.parametrize("slack", [0.0, 1.0])
 def test_rope_tension_taut_slack_and_never_pushing(slack):
-    pc = _pcfg(bl=0.5, slack=slack)
+    pc = _config(bl=0.5, slack=slack)
     assert K.rope_tension(pc, 1.25, 0.3) == pytest.approx((2.0 * 0.25 + 0.5 * 0.3, 2.0 * 0.3))
     f, df = K.rope_tension(pc, 0.75, 0.3)  # shorter than L0
     if slack:
@@ -178,7 +178,7 @@ def test_rope_tension_taut_slack_and_never_pushing(slack):
 
 @pytest.mark.parametrize("gear", [0.0, 1.0])
 def test_measurement_reads_the_motor_and_the_rope(gear):
-    pc = _pcfg(gear=gear, cz=-1.0)
+    pc = _config(gear=gear, cz=-1.0)
     pst = _state()
     qpos, qvel, tl, tv = _arrays()
     out = np.zeros(4)
@@ -193,17 +193,17 @@ def test_measurement_reads_the_motor_and_the_rope(gear):
 def test_measurement_noise_quantization_and_one_period_delay():
     qpos, qvel, tl, tv = _arrays()
     zp = np.zeros(3)
-    pc = _pcfg(noise_std=0.3, seed=7)
+    pc = _config(noise_std=0.3, seed=7)
     out = np.zeros(4)
     K.plant_measure(pc, _state(), WORK, qpos, qvel, tl, tv, zp, 5, out)
     assert out[2] == pytest.approx(0.5 + 0.3 * K.gauss(7, 5), rel=1e-15)
-    pc = _pcfg(quantum=0.2)
+    pc = _config(quantum=0.2)
     tl2 = tl.copy()
     for length, want in ((1.27, 0.6), (1.24, 0.4), (1.2, 0.4)):  # F = 0.54, 0.48, 0.4
         tl2[1] = length
         K.plant_measure(pc, _state(), WORK, qpos, qvel, tl2, tv, zp, 0, out)
         assert out[2] == pytest.approx(want, abs=1e-12)
-    pc = _pcfg(delay=1.0)
+    pc = _config(delay=1.0)
     pst = _state()
     K.plant_measure(pc, pst, WORK, qpos, qvel, tl, tv, zp, 0, out)
     first = out.copy()
@@ -218,7 +218,7 @@ def test_measurement_noise_quantization_and_one_period_delay():
 
 def test_forces_clip_the_torque_both_ways():
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(torque_limit=0.8)
+    pc = _config(torque_limit=0.8)
     ctrl = np.zeros(4)
     for u, want in ((0.5, 0.5), (2.0, 0.8), (-2.0, -0.8), (-0.3, -0.3)):
         K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv, ctrl, u, 0.0, 0.0, 0.0, 0.0)
@@ -228,7 +228,7 @@ def test_forces_clip_the_torque_both_ways():
 @pytest.mark.parametrize("slack", [0.0, 1.0])
 def test_forces_rope_damping_only_while_taut_and_never_pushing(slack):
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(bl=0.5, slack=slack, adr__act_damp=1, cz=-1.0)
+    pc = _config(bl=0.5, slack=slack, adr__act_damp=1, cz=-1.0)
     ctrl = np.zeros(4)
     K.plant_forces(pc, _state(), WORK, qpos, qvel, tl, tv, ctrl, 0.0, 0.0, 0.2, 0.0, 0.0)
     assert ctrl[1] == pytest.approx(-0.5 * (0.3 - 0.2))  # taut: -b_l L'
@@ -244,7 +244,7 @@ def test_forces_rope_damping_only_while_taut_and_never_pushing(slack):
 
 def test_forces_leg_force_and_the_fall():
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(adr__act_leg=2, torso_mass=3.0, g=9.0, f_nom=5.0, k_leg=7.0, b_leg=0.5,
+    pc = _config(adr__act_leg=2, torso_mass=3.0, g=9.0, f_nom=5.0, k_leg=7.0, b_leg=0.5,
                fall_t=1.0, fall_dur=0.5, fall_frac=0.2)
     ctrl = np.zeros(4)
     zc, zd, zdd = 0.5, -0.1, 2.0
@@ -260,7 +260,7 @@ def test_forces_leg_force_and_the_fall():
 @pytest.mark.parametrize("compliant", [0.0, 1.0])
 def test_extras_read_the_torso_trolleys_and_rope(compliant):
     qpos, qvel, tl, tv = _arrays()
-    pc = _pcfg(compliant=compliant, z_nom=0.125)
+    pc = _config(compliant=compliant, z_nom=0.125)
     mocap = np.array([0.0, 0.0, 0.625])
     extra = np.zeros(4)
     K.plant_extras(pc, _state(), qpos, qvel, mocap, tl, tv, np.zeros(3), extra)
@@ -275,7 +275,7 @@ EA = 1000.0
 def _rope(stretch, cap_m, cap_f):
     """A sectioned rope of 1 m sections, no rope mass, pulleys on hinges at angle 0, each
     section stretched as given (T_i = EA stretch_i); returns (config, state, the arrays)."""
-    pc = _pcfg(rope__on=1.0, rope__pulleys=1.0, rope__nseg=1, rope__ea=EA, rope__lu=1.0,
+    pc = _config(rope__on=1.0, rope__pulleys=1.0, rope__nseg=1, rope__ea=EA, rope__lu=1.0,
                rope__radius=0.05, adr__span=[0, 1, 2], adr__q_pulley=[0, 1],
                adr__v_pulley=[0, 1], rope__capstan=[cap_m, cap_f], slack=1.0)
     tl = 1.0 + np.asarray(stretch, float)

@@ -147,7 +147,7 @@ def test_capstan_slip_begins_at_exp_mu_theta():
     r = np.array(rows)
     limit = math.exp(mu * math.pi / 2)
     ratio = r[:, 1] / np.maximum(r[:, 0], 1e-12)
-    # slip towards the harness (S_SLIP grows) starts only once the ratio reached the limit
+    # slip towards the harness (state slip grows) starts only once the ratio reached the limit
     onset = int(np.argmax(np.diff(r[:, 2]) > 1e-12))
     assert onset > 100 and np.all(np.diff(r[:onset, 2]) <= 1e-12)
     assert ratio[onset] == pytest.approx(limit, rel=0.02)
@@ -181,7 +181,8 @@ def test_static_stretch_of_each_section_is_t_l_over_ea():
     np.testing.assert_allclose(tens, P.device.rope_stiffness_n_per_m * 2 * x_w, rtol=0.01)
     sm = pc["rope"]["radius"][0] * d.qpos[int(pc["adr"]["q_pulley"][0])]
     sf = pc["rope"]["radius"][1] * d.qpos[int(pc["adr"]["q_pulley"][1])]
-    unstretched = (pc["rope"]["lu"][0] - sm, pc["rope"]["lu"][1] + sm - sf, pc["rope"]["lu"][2] + sf)
+    lu = pc["rope"]["lu"]
+    unstretched = (lu[0] - sm, lu[1] + sm - sf, lu[2] + sf)
     for i, span in enumerate(ROPE_SPANS):
         path = d.ten_length[m.tendon(span).id] + pc["rope"]["arc"][i]
         stretch = path - unstretched[i]

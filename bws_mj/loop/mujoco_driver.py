@@ -164,7 +164,7 @@ def _slot(name: str) -> int:
 
 X_CFG, X_CST, X_OUT, X_EST = _slot("cfg"), _slot("cstate"), _slot("out"), _slot("est")
 X_SV, X_SIG, X_LOG, X_ACC = _slot("sv"), _slot("sig"), _slot("log"), _slot("acc")
-X_PCFG, X_PST, X_WORK = _slot("config"), _slot("state"), _slot("work")
+X_CONFIG, X_STATE, X_WORK = _slot("config"), _slot("state"), _slot("work")
 X_RUN, X_PLACE = _slot("run"), _slot("place")
 X_QPOS, X_QVEL, X_CTRL = _slot("qpos"), _slot("qvel"), _slot("ctrl")
 X_TL, X_TV, X_MOCAP = _slot("ten_length"), _slot("ten_velocity"), _slot("mocap_pos")
@@ -206,8 +206,8 @@ def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
         cfg = arr(X_CFG)
         cst = arr(X_CST)
         # The records: an element of a raw array of one (its fields read in place).
-        pc = numba.carray(_config_ptr(c[X_PCFG]), (1,))[0]
-        ps = numba.carray(_state_ptr(c[X_PST]), (1,))[0]
+        pc = numba.carray(_config_ptr(c[X_CONFIG]), (1,))[0]
+        ps = numba.carray(_state_ptr(c[X_STATE]), (1,))[0]
         run = numba.carray(_run_ptr(c[X_RUN]), (1,))[0]
         at = numba.carray(_place_ptr(c[X_PLACE]), (1,))[0]
         body((cfg, cst), arr(X_OUT), arr(X_EST), arr(X_SV), arr(X_SIG), arr2(X_LOG),
@@ -219,7 +219,7 @@ def compiled_callback(control: Any, sense: Any, forces: Any) -> Any:
 
 
 #: The record each record slot holds (every other slot: float64).
-_RECORDS = {X_PCFG: CONFIG, X_PST: STATE, X_RUN: RUN, X_PLACE: PLACE}
+_RECORDS = {X_CONFIG: CONFIG, X_STATE: STATE, X_RUN: RUN, X_PLACE: PLACE}
 
 
 def _put(slot: int, arr: np.ndarray) -> None:
@@ -260,7 +260,7 @@ def run_mujoco_chunk(kernels: Any, controller: Any, sv: np.ndarray, sig: np.ndar
     run[0] = (dt, win0, win1, log_every)
     arrays = [(X_CFG, kern.args[0]), (X_CST, kern.args[1]), (X_OUT, controller.out),
               (X_EST, np.ascontiguousarray(controller.estimate_view())), (X_SV, sv), (X_SIG, sig),
-              (X_LOG, log), (X_ACC, acc), (X_PCFG, plant.config), (X_PST, plant.state),
+              (X_LOG, log), (X_ACC, acc), (X_CONFIG, plant.config), (X_STATE, plant.state),
               (X_WORK, plant.work), (X_RUN, run), (X_PLACE, place),
               (X_QPOS, d.qpos), (X_QVEL, d.qvel), (X_CTRL, d.ctrl), (X_TL, d.ten_length),
               (X_TV, d.ten_velocity), (X_MOCAP, d.mocap_pos.reshape(-1))]
