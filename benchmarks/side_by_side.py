@@ -127,11 +127,13 @@ def main(argv: list[str] | None = None) -> int:
         for key in keys:
             med = {k: statistics.median(r[key] for r in runs[k]) for k in runs}
             vals = {k: ", ".join(f"{r[key]:.4g}" for r in runs[k]) for k in runs}
+            ratio = med["after"] / med["before"]
             print(f"{which:9s} {key:21s} before {med['before']:.4g} ({vals['before']}) | after "
-                  f"{med['after']:.4g} ({vals['after']}) | after/before {med['after'] / med['before']:.3f}"
+                  f"{med['after']:.4g} ({vals['after']}) | after/before {ratio:.3f}"
                   f" | median of {args.repeats}, alternating")
         sys.stdout.flush()
-    print(f"load average (1, 5, 15 min) at the end: {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"load average (1, 5, 15 min) at the end: {load}")
     return 0
 
 

@@ -199,14 +199,16 @@ def check_pulley_step(c: Any, m: mujoco.MjModel, p: ParamSet, h: float, nseg: in
                         + m.body_inertia[m.body(wheel).id, 1])
         w = math.sqrt(k_rot / inertia)
         lim = 1.0
-        if w * h > lim or h * tau_d * k_rot / inertia > lim:
-            need = rp.pulley_density_kg_m3 * max((w * h / lim) ** 2, h * tau_d * k_rot / inertia / lim)
+        damp = h * tau_d * k_rot / inertia  # rope damping h c / I
+        if w * h > lim or damp > lim:
+            need = rp.pulley_density_kg_m3 * max((w * h / lim) ** 2, damp / lim)
             raise ScenarioError(
                 f"the sectioned rope's {geom} ({inertia:.3g} kg m^2 from rope.pulley_density_kg_m3 "
                 f"= {rp.pulley_density_kg_m3:g} kg/m^3) turns between rope sections at "
                 f"{w / (2 * math.pi):.4g} Hz, which the physics step h = {h:.3g} s cannot "
-                f"resolve (w h = {w * h:.3g}, rope damping h c / I = {h * tau_d * k_rot / inertia:.3g}); "
-                f"valid: w h <= {lim:g} and h c / I <= {lim:g}: rope.pulley_density_kg_m3 >= {need:.4g} kg/m^3, "
+                f"resolve (w h = {w * h:.3g}, rope damping h c / I = {damp:.3g}); "
+                f"valid: w h <= {lim:g} and h c / I <= {lim:g}: "
+                f"rope.pulley_density_kg_m3 >= {need:.4g} kg/m^3, "
                 "or a smaller multibody.max_timestep_s (or more --substeps)"
                 + (f", or fewer rope.mass_segments (now {nseg})" if nseg > 1 else "")
             )

@@ -33,7 +33,8 @@ BEARING_SOLREF = (1.0e-4, 1.0)
 BEARING_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
-def pulley_disc(spec: mujoco.MjSpec, geom: str, params: ParamSet) -> tuple[float, float, float, float]:
+def pulley_disc(spec: mujoco.MjSpec, geom: str,
+                params: ParamSet) -> tuple[float, float, float, float]:
     """Returns (radius [m], half width [m], mass [kg], axial inertia [kg m^2]) of a pulley of
     the layout's cylinder ``geom`` in rope.pulley_density_kg_m3: a solid disc, or with
     rope.pulley_shape sheave a grooved sheave (RopeParams.pulley_mass_inertia)."""
