@@ -57,10 +57,10 @@ def test_counters_flags_and_frozen_estimates_are_no_state():
     gs = load_gainset("adaptive_2khz")
     m = st.mujoco_map(gs.params, gs.controller_spec(), 2000.0, {"measurement_delay": True},
                       check=False)
-    from bws_mj.plants.mujoco import kernels as K
+    from bws_mj.plants.mujoco import records as R
 
-    pstate = [int(lab.split("[")[1][:-1]) for lab in m.labels if lab.startswith("plant.pstate")]
-    assert pstate == list(range(K.S_PREV, K.S_PREV + 4))  # the held measurement only
+    state = [int(lab.split("[")[1][:-1]) for lab in m.labels if lab.startswith("plant.state")]
+    assert state == R.flat_slots("prev")  # the held measurement only
     ctrl = [lab for lab in m.labels if lab.startswith("controller.")]
     assert ctrl[:2] == ["controller.state[0]", "controller.state[1]"]  # theta_ad and its rate
     assert len(ctrl) == 3  # and the force integral; a_hat (frozen) and the flag are not state

@@ -127,5 +127,5 @@ def test_state_vector_round_trip_and_refusals():
         from_vector(saved, vec[:-1])
     lumped = ClosedLoop(p, Scenario("constant", "partial", 0.1), "model-based",
                         control_rate_hz=2000.0)
-    with pytest.raises(ValueError, match="pstate"):
+    with pytest.raises(ValueError, match="state field"):
         restore_state(lumped.plant, saved)

@@ -60,7 +60,7 @@ CHECK_RATIO = TODO_PARAM_CHECK_RATIO
 @dataclass(frozen=True)
 class Entry:
     """Returns one scalar of the run's state: its owner ("plant", "controller"), its field
-    ("mujoco.qpos", "pstate", "state", ...) and index."""
+    ("mujoco.qpos", "state", ...) and index."""
 
     owner: str
     field: str
@@ -173,14 +173,12 @@ def at_rest(plant: Any, controller: Any) -> StateMap:
     the controller's ``step`` at t = 0 (a time-invariant law) and the plant's ``advance``."""
     zero, ref, meas = np.zeros(3), np.zeros(3), np.zeros(7)
     plant.reset(zero)
-    pc = getattr(plant, "pcfg", None)
-    if pc is not None:  # the MuJoCo plant (its slots imported only for it: MuJoCo is heavy)
-        from bws_mj.plants.mujoco import kernels as K
-
-        if pc[K.P_DELAY] != 0.0:  # the held measurement is the one taken at rest
+    if getattr(plant, "name", "") == "mujoco":  # its configuration and state records
+        pc = plant.config[0]
+        if pc["delay"] != 0.0:  # the held measurement is the one taken at rest
             plant.measure(zero)
-        if pc[K.P_NSEG] > 1.0:  # between periods the nodes are due (the bodies stepped)
-            plant.pstate[K.S_NDUE] = 1.0
+        if pc["rope"]["nseg"] > 1:  # between periods the nodes are due (the bodies stepped)
+            plant.state[0]["rope"]["due"] = 1.0
 
     def period(pl: Any, c: Any) -> None:
         meas[:4] = pl.measure(zero)

@@ -8,8 +8,8 @@ What a run carries from one control period to the next, and so what a snapshot c
   applied forces); after ``mj_setState`` an ``mj_forward`` recomputes what MuJoCo derives from it
   (it writes nothing of the state);
 - the plant's own state: its ``state_arrays()`` (name -> the live array: the lumped
-  plant's x; the MuJoCo plant's pstate without its scratch: delay buffer, rope nodes,
-  slip, mean and highest tensions, the driver's place in the period) and the Python
+  plant's state record; the MuJoCo plant's state record (delay buffer, rope nodes,
+  slip, mean and highest tensions)) and the Python
   attributes it names in ``state_attributes`` (the MuJoCo plant's period index). The
   force noise needs nothing more: it is counter-based, drawn from (seed, period k);
 - the controller's: its ``state_arrays()`` (theta_ad, integrals, estimates, observer,
@@ -62,7 +62,7 @@ class RunSnapshot:
 
     def fields(self) -> dict[str, np.ndarray]:
         """Returns every array of the snapshot by a dotted name (``plant.mujoco``,
-        ``plant.pstate``, ``controller.state``, ``loop.acc``, ...)."""
+        ``plant.state``, ``controller.state``, ``loop.acc``, ...)."""
         out = {f"plant.{n}": a for n, a in self.plant.fields().items()}
         out.update({f"controller.{n}": a for n, a in self.controller.fields().items()})
         out.update({f"loop.{n}": a for n, a in self.loop.items()})

@@ -35,7 +35,7 @@ from dm_control.mujoco import wrapper
 from dm_control.rl.control import PhysicsError
 
 from bws_mj.errors import ScenarioError
-from bws_mj.plants.mujoco.kernels import P_CZ, P_SEED, rope_tension
+from bws_mj.plants.mujoco.kernels import rope_tension_from_py
 from bws_mj.plants.mujoco.model import TORSO_JOINT
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.scenarios import torso
@@ -104,7 +104,7 @@ class Physics(mujoco.Physics):
     def _own_state(self) -> np.ndarray:
         """Returns the period's state this physics holds: [k, u, noise seed, z_p (3),
         measurement (4), extras]."""
-        return np.concatenate([[float(self._k), self._u, float(self._plant.pcfg[P_SEED])],
+        return np.concatenate([[float(self._k), self._u, float(self._plant.config[0]["seed"])],
                                self._zp, self._meas, self._extra])
 
     def get_state(self, sig: int | None = None) -> np.ndarray:
@@ -223,11 +223,11 @@ class Physics(mujoco.Physics):
             raise ScenarioError(f"seed must be an integer >= 0, got {seed!r}")
         self._plant.seed = int(seed)
         self._plant.options["seed"] = int(seed)
-        self._plant.pcfg[P_SEED] = float(seed)
+        self._plant.config[0]["seed"] = int(seed)
 
     def noise_seed(self) -> int:
         """Returns the seed of the force-sensor noise of this episode."""
-        return int(self._plant.pcfg[P_SEED])
+        return int(self._plant.config[0]["seed"])
 
     # -- named accessors ---------------------------------------------------------------
     def measurement(self) -> np.ndarray:
@@ -242,8 +242,9 @@ class Physics(mujoco.Physics):
     def rope_force(self) -> float:
         """Returns the true rope tension [N] (tendon ``rope``, before any sensor effect)."""
         length = self.named.data.ten_length["rope"]
-        rate = self.named.data.ten_velocity["rope"] + self._plant.pcfg[P_CZ] * self._zp[1]
-        f, _ = rope_tension(self._plant.pcfg, float(length), float(rate))
+        cfg = self._plant.config
+        rate = self.named.data.ten_velocity["rope"] + cfg[0]["cz"] * self._zp[1]
+        f, _ = rope_tension_from_py(cfg, float(length), float(rate))
         return float(f)
 
     def measured_force(self) -> float:
