@@ -15,7 +15,7 @@ import pytest
 from bws_mj.loop import mujoco_driver as MD
 from bws_mj.params import ParamSet
 from bws_mj.plants.mujoco import kernels, records as R, rope_nodes, rope_sections
-from bws_mj.plants.mujoco.model import PULLEYS, ROPE_SECTION_ACTUATORS, ROPE_SPANS
+from bws_mj.plants.mujoco.model_rope import PULLEYS, ROPE_SECTION_ACTUATORS, ROPE_SPANS
 from bws_mj.plants.mujoco.plant import MujocoPlant
 
 COMPILED = "\n".join(inspect.getsource(m) for m in (kernels, rope_sections, rope_nodes, MD))

@@ -19,11 +19,11 @@ from bws_mj.plants.mujoco.model import (
     LEG_ACTUATOR,
     PULLEYS,
     ROPE_DAMPER_ACTUATOR,
-    ROPE_SECTION_ACTUATORS,
     ROPE_SPANS,
     TORSO_JOINT,
     section_layout,
 )
+from bws_mj.plants.mujoco.model_rope import ROPE_SECTION_ACTUATORS
 from bws_mj.plants.mujoco.records import CONFIG
 
 #: Longest backward-Euler step of the rope's nodes [s] (rope mass; a numerical choice:
