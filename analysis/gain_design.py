@@ -29,19 +29,20 @@ Design procedure (issue 7, item 5), each step a function here:
    response to that step is hundreds of N m for any gains that meet the error target;
    with the sigmoid tightening (102) the whole-run torque is also reported.
 
-6. **Robustness** (:func:`search` with ``robust_to_delay``, :func:`evaluate_mujoco`): the
-   sets above lose stability with one period of measurement delay (radius 1.2-1.35), so
-   the ``*_delay_robust`` sets keep radius <= 0.98 with and without it. The MuJoCo
-   plant's torque limit makes theta_ad wind up during the 300 N start; the force-integral
-   sets therefore bound the torque themselves at the servo's peak
-   (multibody.servo_torque_limit_nm) with conditional-integration anti-windup, which
-   holds |torque| <= 5 N m over the whole run, the start included.
+6. **Robustness** (:func:`search` with ``robust_to_delay``,
+   :func:`analysis.gain_design_mujoco.evaluate_mujoco`): the sets above lose stability
+   with one period of measurement delay (radius 1.2-1.35), so the ``*_delay_robust``
+   sets keep radius <= 0.98 with and without it. The MuJoCo plant's torque limit makes
+   theta_ad wind up during the 300 N start; the force-integral sets therefore bound the
+   torque themselves at the servo's peak (multibody.servo_torque_limit_nm) with
+   conditional-integration anti-windup, which holds |torque| <= 5 N m over the whole
+   run, the start included.
 
-7. **Sectioned rope** (:func:`search_on_rope`, issue 16): a pulley's inertia between stiff
-   rope sections and the rope's own axial modes are not in the lumped map; the grid of
-   step 4 is re-checked by the MuJoCo plant's sampled map with them
-   (:func:`bws_mj.stability.spectral_radius_mujoco`), with the delay for the delay-robust
-   sets, which makes the ``*_rope`` sets.
+7. **Sectioned rope** (:func:`analysis.gain_design_mujoco.search_on_rope`, issue 16): a
+   pulley's inertia between stiff rope sections and the rope's own axial modes are not
+   in the lumped map; the grid of step 4 is re-checked by the MuJoCo plant's sampled map
+   with them (:func:`bws_mj.stability.spectral_radius_mujoco`), with the delay for the
+   delay-robust sets, which makes the ``*_rope`` sets.
 
 What limits the paper's structure (:func:`paper_structure_limit`): step 2 needs
 K_Dp |j w + Lambda_p| ~ K_Dp Lambda_p >= sum |d_k| / 15 N ~ 1.6; the sampled loop bounds
@@ -377,128 +378,3 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
 def evaluate_all(names: Sequence[str] | None = None, **kw: Any) -> list[dict[str, Any]]:
     """Returns :func:`evaluate` of each shipped gain set (all by default)."""
     return [evaluate(load_gainset(n), **kw) for n in (names or paper_structure_gainset_names())]
-
-
-#: The MuJoCo plant's richer effects (bws_mj.plants.mujoco.effects.EFFECTS) evaluated one by one,
-#: then all together without and with the servo torque limit.
-MUJOCO_EFFECT_CASES: dict[str, dict[str, Any]] = {
-    "lumped assumptions": {},
-    "trolley1_mass": {"trolley1_mass": True},
-    "friction": {"friction": True},
-    "rope_damping": {"rope_damping": True},
-    "force_noise": {"force_noise": True},
-    "force_quantization": {"force_quantization": True},
-    "measurement_delay": {"measurement_delay": True},
-    "compliant": {"compliant": True},
-    "torque_limit": {"torque_limit": True},
-    "all but torque_limit": {"trolley1_mass": True, "friction": True, "rope_damping": True,
-                             "force_noise": True, "force_quantization": True,
-                             "measurement_delay": True, "compliant": True},
-    "all": {"trolley1_mass": True, "friction": True, "rope_damping": True, "torque_limit": True,
-            "force_noise": True, "force_quantization": True, "measurement_delay": True,
-            "compliant": True},
-}
-#: Physics substeps per control period on the MuJoCo plant (the 99 Hz rope mode and the
-#: rope's stiffness need a step well below 1 ms).
-MUJOCO_SUBSTEPS = 10
-
-
-def evaluate_mujoco(
-    gs: GainSet,
-    cases: dict[str, dict[str, Any]] | None = None,
-    *,
-    duration_s: float = EVAL_DURATION_S,
-    seed: int = 0,
-) -> list[dict[str, Any]]:
-    """Returns the evaluation scenario's figures on the MuJoCo plant, one row per effect case.
-
-    Needs :mod:`bws_mj.plants.mujoco`; the physics step is period / MUJOCO_SUBSTEPS.
-    """
-    from bws_mj.plants.mujoco.plant import MujocoPlant
-
-    rate = gs.control_rate_hz
-    p = gs.params.replace({"multibody": {"timestep_s": 1.0 / rate / MUJOCO_SUBSTEPS}})
-    rows = []
-    for label, effects in (cases or MUJOCO_EFFECT_CASES).items():
-        ctrl = st.build_controller(gs.controller_spec(), p, 1.0 / rate)
-        plant = MujocoPlant(p, 1.0 / rate, seed=seed, **effects)
-        r = simulate(p, Scenario("constant", EVAL_COMPENSATION, duration_s), ctrl, plant=plant,
-                     control_rate_hz=rate, progress=False)
-        m = r.metrics
-        err, tq = m["max_force_error_N"], m["max_abs_torque_window_Nm"]
-        rows.append({
-            "gainset": gs.name, "case": label, "effects": effects, "ended": m["ended"],
-            "max_force_error_after_5s_N": err, "max_abs_torque_after_5s_Nm": tq,
-            "max_abs_torque_whole_run_Nm": m["max_abs_torque_Nm"],
-            "meets_error": bool(m["stable"] and err is not None and err <= MAX_ERROR_TARGET_N),
-            "meets_torque_after_5s": bool(m["stable"] and tq is not None and tq <= MAX_TORQUE_TARGET_NM),
-        })
-    return rows
-
-
-#: The sectioned rope a rope-aware set is designed on (issue 16): turning pulleys with their
-#: inertia, rope damping and the rope's mass, the rope two-sided at rest.
-ROPE_DESIGN_PLANT = {"rope": "sectioned", "pulley_inertia": True, "rope_damping": True,
-                     "rope_mass": True}
-
-
-def search_on_rope(
-    rate_hz: float,
-    *,
-    base: ParamSet | None = None,
-    plant_options: dict[str, Any] | None = None,
-    radius_target: float = RADIUS_TARGET,
-    n_grid: int = 10,
-    max_candidates: int | None = 80,
-    robust_to_delay: bool = False,
-    perturbations: Sequence[float | None] = (None,),
-    max_found: int | None = None,
-) -> list[dict[str, Any]]:
-    """Returns model-based candidates that hold radius_target on the sectioned rope, best
-    (smallest predicted error, then radius) first: the lumped grid of :func:`search` (its
-    radius target relaxed to 0.999, so that sets the lumped map finds slow are kept), each
-    re-checked by the MuJoCo plant's sampled map with the rope and pulley modes
-    (:func:`bws_mj.stability.spectral_radius_mujoco` on ``plant_options``, default
-    ROPE_DESIGN_PLANT) and by the tendon rope's, both <= radius_target.
-
-    ``max_candidates``: how many of the lumped grid's best-predicted candidates are
-    re-checked (None: all). ``max_found``: stop once that many have passed (they are met
-    in order of predicted error, so the first is the best; None: check all).
-    ``robust_to_delay``: the lumped grid is :func:`search`'s with the delay (radius_target
-    with and without it, as the ``*_delay_robust`` sets) and both MuJoCo maps are checked
-    also with the plant's one-period measurement delay. ``perturbations``: the sizes of the
-    central differences each MuJoCo radius is taken at (None: the default
-    stability.MUJOCO_PERTURBATION); the sectioned rope's map can be ill-conditioned, so a
-    radius that holds at two sizes is one to trust. The radii reported are the largest
-    over delay and perturbation.
-    """
-    base = base or ParamSet()
-    opts = dict(ROPE_DESIGN_PLANT if plant_options is None else plant_options)
-    lumped = search(rate_hz, base=base, radius_target=radius_target if robust_to_delay else 0.999,
-                    n_grid=n_grid, robust_to_delay=robust_to_delay)
-    lumped.sort(key=lambda c: c["predicted_error_N"])
-    delays = (False, True) if robust_to_delay else (False,)
-
-    def radius(p: ParamSet, o: dict[str, Any]) -> float:
-        """Returns the largest radius over delays and perturbations (stops above target)."""
-        worst = 0.0
-        for d, eps in itertools.product(delays, perturbations):
-            worst = max(worst, st.spectral_radius_mujoco(
-                p, "model-based", rate_hz, {**o, "measurement_delay": d}, perturbation=eps))
-            if worst > radius_target:
-                break
-        return worst
-
-    out: list[dict[str, Any]] = []
-    for c in lumped[:max_candidates]:
-        p = _with_gains(base, c["lambda_a"], c["k_da"], c["lambda_p"], c["k_dp"])
-        rho = radius(p, opts)
-        if rho > radius_target:
-            continue
-        rho_t = radius(p, {})
-        if rho_t <= radius_target:
-            out.append({**c, "lumped_radius": c["radius"], "rope_radius": rho,
-                        "tendon_radius": rho_t})
-            if max_found is not None and len(out) >= max_found:
-                break
-    return sorted(out, key=lambda c: (c["predicted_error_N"], c["rope_radius"]))

@@ -288,11 +288,8 @@ def build(
         # At the rates the shipped gain sets were designed for.
         rep["paper_structure_limit"] = [paper_structure_limit(f) for f in design_rates_hz()]
     if mujoco:
-        from analysis.gain_design import (
-            evaluate_mujoco,
-            load_gainset,
-            paper_structure_gainset_names,
-        )
+        from analysis.gain_design import load_gainset, paper_structure_gainset_names
+        from analysis.gain_design_mujoco import evaluate_mujoco
 
         rep["mujoco"] = [row for n in paper_structure_gainset_names()
                           for row in evaluate_mujoco(load_gainset(n))]
@@ -428,11 +425,11 @@ def to_markdown(rep: dict[str, Any]) -> str:
                          f"{lim['max_kdp_lambda_p']:.3g} (about {lim['needed_kdp_lambda_p_approx']:.3g} needed); best "
                          f"predicted error {lim['best_predicted_error_N']:.3g} N.")
     if "mujoco" in rep:
-        from analysis import gain_design as gd
+        from analysis import gain_design as gd, gain_design_mujoco as gdm
 
         force_n = ParamSet().reference.constant_force_n
         L += ["", (f"## Gain sets on the MuJoCo plant ({gd.EVAL_COMPENSATION} compensation, {force_n:g} N, "
-              f"{gd.EVAL_DURATION_S:g} s, {gd.MUJOCO_SUBSTEPS} physics steps per period)"), "",
+              f"{gd.EVAL_DURATION_S:g} s, {gdm.MUJOCO_SUBSTEPS} physics steps per period)"), "",
               "| set | effects | ended | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | targets |", "|---|---|---|---|---|---|"]
         for r in rep["mujoco"]:
             e, q = r["max_force_error_after_5s_N"], r["max_abs_torque_after_5s_Nm"]
