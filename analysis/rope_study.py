@@ -89,7 +89,7 @@ def run_study(out: Path, *, gainsets: tuple[str, ...] = DEFAULT_GAINSETS,
     Each run is a task of ``executor`` (``submit(fn, *args) -> handle`` with ``result()``:
     ``bws_mj.sweep.execute.TaskExecutor``, as ``bws study controllers`` uses it); ``None``
     runs them here, one after another."""
-    from analysis.report import markdown, table, write_report
+    from analysis.report import markdown, write_report
 
     cases = [(gs, preset, f) for gs in gainsets for preset in presets for f in INERTIA_FACTORS]
     tasks = [submit(executor, run_case, gs, preset, f, duration_s, max_error_n)
@@ -100,6 +100,18 @@ def run_study(out: Path, *, gainsets: tuple[str, ...] = DEFAULT_GAINSETS,
         rows.append(row)
         if progress:
             progress(row)
+    flips = _inertia_flips(rows, gainsets, presets)
+    data = {"duration_s": duration_s, "max_error_N": max_error_n, "effects": ALL_ROPE_EFFECTS,
+            "rows": rows,
+            "verdicts_that_depend_on_pulley_inertia": flips}
+    write_report(out, "rope", data, markdown(_report_lines(data, gainsets, presets)))
+    return data
+
+
+def _inertia_flips(rows: list[dict[str, Any]], gainsets: tuple[str, ...],
+                   presets: tuple[str, ...]) -> list[dict[str, Any]]:
+    """Returns the verdicts (holds, meets) of a gain set on a preset that differ between
+    the pulley inertias (runs refused left out)."""
     flips = []
     for gs in gainsets:
         for preset in presets:
@@ -108,9 +120,17 @@ def run_study(out: Path, *, gainsets: tuple[str, ...] = DEFAULT_GAINSETS,
             for what in ("holds", "meets"):
                 if len({r[what] for r in pair}) > 1:
                     flips.append({"gainset": gs, "preset": preset, "verdict": what})
-    data = {"duration_s": duration_s, "max_error_N": max_error_n, "effects": ALL_ROPE_EFFECTS,
-            "rows": rows,
-            "verdicts_that_depend_on_pulley_inertia": flips}
+    return flips
+
+
+def _report_lines(data: dict[str, Any], gainsets: tuple[str, ...],
+                  presets: tuple[str, ...]) -> list[str]:
+    """Returns the lines of rope.md: the setting, the table of runs, the verdicts that
+    depend on the pulley inertia, whether adapting helps and the refused runs."""
+    from analysis.report import table
+
+    duration_s, max_error_n, rows = data["duration_s"], data["max_error_N"], data["rows"]
+    flips = data["verdicts_that_depend_on_pulley_inertia"]
     lines = [
         "# Rope study: shipped gain sets on ropes that exist",
         "",
@@ -138,25 +158,33 @@ def run_study(out: Path, *, gainsets: tuple[str, ...] = DEFAULT_GAINSETS,
     same = ["- none: every verdict is the same at 0.5x and 1x."]
     lines += ([f"- {x['gainset']} on {x['preset']}: {x['verdict']} at one inertia, not at "
                "the other." for x in flips] or same)
-    adaptive = [g for g in gainsets if any(r["gainset"] == g and "adaptive" in r["controller"]
-                                           for r in rows)]
-    fixed = [g for g in gainsets if g not in adaptive]
-    if adaptive and fixed:
-        lines += ["", f"## Does adapting help? ({adaptive[0]} against {fixed[0]}, pulleys 1x)", ""]
-        for preset in presets:
-            a = next((r for r in rows if r["gainset"] == adaptive[0] and r["preset"] == preset
-                      and r["pulley_inertia_of_disc"] == 1.0), None)
-            b = next((r for r in rows if r["gainset"] == fixed[0] and r["preset"] == preset
-                      and r["pulley_inertia_of_disc"] == 1.0), None)
-            if a and b and a.get("max_force_error_N") is not None and b.get(
-                    "max_force_error_N") is not None:
-                ea, eb = a["max_force_error_N"], b["max_force_error_N"]
-                lines.append(f"- {preset}: max |F error| {ea:.3g} N adapting, {eb:.3g} N not: "
-                             + ("adapting helps" if ea < eb else "adapting does not help"))
+    lines += _adapting_lines(rows, gainsets, presets)
     refused = [r for r in rows if r["ended"] == "refused"]
     if refused:
         lines += ["", "## Refused runs", ""]
         lines += [f"- {r['gainset']} on {r['preset']} at {r['pulley_inertia_of_disc']:g}x: "
                   f"{r['reason']}" for r in refused]
-    write_report(out, "rope", data, markdown(lines))
-    return data
+    return lines
+
+
+def _adapting_lines(rows: list[dict[str, Any]], gainsets: tuple[str, ...],
+                    presets: tuple[str, ...]) -> list[str]:
+    """Returns the section "Does adapting help?": the first adaptive set against the first
+    fixed one on each preset, pulleys 1x (none without both kinds)."""
+    adaptive = [g for g in gainsets if any(r["gainset"] == g and "adaptive" in r["controller"]
+                                           for r in rows)]
+    fixed = [g for g in gainsets if g not in adaptive]
+    if not (adaptive and fixed):
+        return []
+    lines = ["", f"## Does adapting help? ({adaptive[0]} against {fixed[0]}, pulleys 1x)", ""]
+    for preset in presets:
+        a = next((r for r in rows if r["gainset"] == adaptive[0] and r["preset"] == preset
+                  and r["pulley_inertia_of_disc"] == 1.0), None)
+        b = next((r for r in rows if r["gainset"] == fixed[0] and r["preset"] == preset
+                  and r["pulley_inertia_of_disc"] == 1.0), None)
+        if a and b and a.get("max_force_error_N") is not None and b.get(
+                "max_force_error_N") is not None:
+            ea, eb = a["max_force_error_N"], b["max_force_error_N"]
+            lines.append(f"- {preset}: max |F error| {ea:.3g} N adapting, {eb:.3g} N not: "
+                         + ("adapting helps" if ea < eb else "adapting does not help"))
+    return lines
