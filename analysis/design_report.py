@@ -4,6 +4,7 @@ DIR/design.md with its figures, DIR/design.json."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,16 @@ MARGIN_HEADER = ["rope x", "GM up [dB]", "GM down [dB]", "PM [deg]", "delay marg
                  "delay margin [ms]", "modulus margin", "crossover [Hz]", "radius"]
 
 
+@dataclass(frozen=True)
+class _Loop:
+    """The loop responses the figures draw: frequencies f [Hz] of the grid, L(e^jwT) per
+    rope scale, and the nominal scale's margins."""
+
+    f: np.ndarray
+    curves: dict[float, np.ndarray]
+    nominal: lm.Margins
+
+
 def _figures(design: Design, out: Path, sim: dict[str, Any] | None) -> list[Path]:
     plt = pyplot()
     figs = Figures(out)
@@ -92,10 +103,22 @@ def _figures(design: Design, out: Path, sim: dict[str, Any] | None) -> list[Path
                                                     s.delay_periods, rope_scale=sc),
                                    design.linear, wT) for sc in scales}
     nominal = 1.0 if 1.0 in curves else scales[len(scales) // 2]
-    m_nom = next(m for m in design.margins if m.rope_scale == nominal)
-    # Bode
+    loop = _Loop(f, curves, next(m for m in design.margins if m.rope_scale == nominal))
+    _bode(plt, figs, loop)
+    th = np.linspace(0, 2 * np.pi, 200)
+    mm = s.targets.modulus_margin
+    _nyquist(plt, figs, loop, th, mm)
+    _sensitivity(plt, figs, loop, mm)
+    _poles(plt, figs, design, th)
+    if sim is not None and "t" in sim:
+        _force_error(plt, figs, design, sim)
+    return figs.paths
+
+
+def _bode(plt: Any, figs: Figures, loop: _Loop) -> None:
+    f, m_nom = loop.f, loop.nominal
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for sc, L in curves.items():
+    for sc, L in loop.curves.items():
         a1.semilogx(f, 20 * np.log10(np.abs(L)), label=f"rope {sc:g}x", lw=1)
         a2.semilogx(f, np.degrees(np.angle(L)), lw=1)
     a1.axhline(0, color="k", lw=0.5)
@@ -113,13 +136,13 @@ def _figures(design: Design, out: Path, sim: dict[str, Any] | None) -> list[Path
     a2.set_ylabel("angle L [deg]")
     a2.set_xlabel("frequency [Hz]")
     figs.save(fig, "bode.png")
-    # Nyquist
+
+
+def _nyquist(plt: Any, figs: Figures, loop: _Loop, th: np.ndarray, mm: float) -> None:
     fig, ax = plt.subplots(figsize=(6, 6))
-    for sc, L in curves.items():
+    for sc, L in loop.curves.items():
         Lc = np.where(np.abs(L) > 10, 10 * L / np.abs(L), L)
         ax.plot(Lc.real, Lc.imag, lw=1, label=f"rope {sc:g}x")
-    th = np.linspace(0, 2 * np.pi, 200)
-    mm = s.targets.modulus_margin
     ax.plot(-1 + mm * np.cos(th), mm * np.sin(th), "r--", lw=0.8, label=f"|1+L| = {mm:g}")
     ax.plot([-1], [0], "rx")
     ax.set_xlim(-3, 1.5)
@@ -128,9 +151,13 @@ def _figures(design: Design, out: Path, sim: dict[str, Any] | None) -> list[Path
     ax.set_title("Nyquist of L (|L| clipped at 10)", fontsize=9)
     ax.legend(fontsize=7)
     figs.save(fig, "nyquist.png")
-    # |S| and |T|
+
+
+def _sensitivity(plt: Any, figs: Figures, loop: _Loop, mm: float) -> None:
+    """|S| and |T|."""
+    f = loop.f
     fig, ax = plt.subplots(figsize=(8, 4))
-    for sc, L in curves.items():
+    for sc, L in loop.curves.items():
         ax.semilogx(f, 20 * np.log10(np.abs(1 / (1 + L))), lw=1, label=f"|S| rope {sc:g}x")
         ax.semilogx(f, 20 * np.log10(np.abs(L / (1 + L))), lw=1, ls="--", label=f"|T| rope {sc:g}x")
     ax.axhline(-20 * math.log10(mm) if mm > 0 else 0, color="r", lw=0.6, ls=":")
@@ -139,10 +166,13 @@ def _figures(design: Design, out: Path, sim: dict[str, Any] | None) -> list[Path
     ax.set_ylabel("[dB]")
     ax.legend(fontsize=6, ncol=2)
     figs.save(fig, "sensitivity.png")
-    # poles
+
+
+def _poles(plt: Any, figs: Figures, design: Design, th: np.ndarray) -> None:
+    s = design.spec
     fig, ax = plt.subplots(figsize=(6, 6))
     ax.plot(np.cos(th), np.sin(th), "k", lw=0.6)
-    for sc in scales:
+    for sc in [m.rope_scale for m in design.margins]:
         ev = np.linalg.eigvals(lm.closed_loop_matrix(
             lm.sampled_plant(design.params, s.control_rate_hz, s.delay_periods, rope_scale=sc),
             design.linear))
@@ -151,23 +181,23 @@ def _figures(design: Design, out: Path, sim: dict[str, Any] | None) -> list[Path
     ax.set_title("closed-loop poles (z plane)", fontsize=9)
     ax.legend(fontsize=7)
     figs.save(fig, "poles.png")
-    # force error
-    if sim is not None and "t" in sim:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        ax.plot(sim["t"], sim["force_error"], lw=0.6,
-                label="simulated (lumped, delay, limit, noise)")
-        b = design.predicted["max_estimate_n"]
-        ax.axhline(b, color="r", ls="--", lw=0.8, label=f"predicted max {b:.2f} N")
-        ax.axhline(-b, color="r", ls="--", lw=0.8)
-        w0 = sim["window_s"][0]
-        ax.axvline(w0, color="gray", ls=":", lw=0.8)
-        lim = 4 * max(b, sim["max_force_error_n"], 0.1)
-        ax.set_ylim(-lim, lim)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("F_ref - F [N]")
-        ax.legend(fontsize=7)
-        figs.save(fig, "force_error.png")
-    return figs.paths
+
+
+def _force_error(plt: Any, figs: Figures, design: Design, sim: dict[str, Any]) -> None:
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(sim["t"], sim["force_error"], lw=0.6,
+            label="simulated (lumped, delay, limit, noise)")
+    b = design.predicted["max_estimate_n"]
+    ax.axhline(b, color="r", ls="--", lw=0.8, label=f"predicted max {b:.2f} N")
+    ax.axhline(-b, color="r", ls="--", lw=0.8)
+    w0 = sim["window_s"][0]
+    ax.axvline(w0, color="gray", ls=":", lw=0.8)
+    lim = 4 * max(b, sim["max_force_error_n"], 0.1)
+    ax.set_ylim(-lim, lim)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("F_ref - F [N]")
+    ax.legend(fontsize=7)
+    figs.save(fig, "force_error.png")
 
 
 def write(design: Design, base: ParamSet, out: Path, *, sim: dict[str, Any] | None,
