@@ -9,16 +9,7 @@ import math
 from dataclasses import replace
 
 from analysis import controllers_study as cs
-from bws_mj.cli import main
-
-
-def bws(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:  # argparse's exit 2
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
+from tests.cli_inprocess import bws
 
 
 def test_quick_study_writes_the_table_the_runs_and_a_figure(tmp_path, capsys):

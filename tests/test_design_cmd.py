@@ -8,17 +8,8 @@ import json
 import pytest
 
 from analysis import drive_design as dd, loop_margins as lm
-from bws_mj.cli import main
 from bws_mj.params import ParamSet, load_params
-
-
-def bws(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:  # argparse's exit 2
-        code = int(exc.code or 0)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
+from tests.cli_inprocess import bws
 
 
 BASE = ("design", "--controller", "lqg")
