@@ -33,88 +33,33 @@ The model is built on first use; importing this module does not import mujoco.
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import orjson
 
 from bws_mj.errors import McapError
-from bws_mj.mcap.encoding import float_tokens, hole, json_template
+from bws_mj.mcap.scene_entities import (
+    GEOMETRY_PREFIX,
+    IDENTITY_POSE,
+    LABEL_PREFIX,
+    TENDON_PREFIX,
+    WHITE,
+    WORLD_FRAME,
+    color as fox_color,
+    entity,
+    frame_transform,
+    pose as fox_pose,
+)
+from bws_mj.mcap.scene_instants import InstantsEncoder
 
-#: Topic-unique entity ids.
-GEOMETRY_PREFIX = "geoms/"
-TENDON_PREFIX = "tendon/"
 ROPE_TENDON = "rope"
-WORLD_FRAME = "world"
 #: ``--camera`` of MuJoCo's default free camera (the render of a model without cameras).
 FREE_CAMERA = "free"
 
-_ZERO_DURATION = {"sec": 0, "nsec": 0}
-_IDENTITY_POSE = {
-    "position": {"x": 0.0, "y": 0.0, "z": 0.0},
-    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
-}
-LABEL_PREFIX = "labels/"
 SLACK_RGBA = (0.55, 0.55, 0.55, 1.0)  # rope (section) at or below safety.slack_force_n
 LOW_RGBA = np.array([1.0, 0.85, 0.1, 1.0])  # just taut: yellow
 HIGH_RGBA = np.array([0.85, 0.0, 0.0, 1.0])  # at review.tension_red_n and above: red
-_WHITE = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
-
-
-def _color(rgba: Any) -> dict[str, float]:
-    r, g, b, a = (float(v) for v in rgba)
-    return {"r": r, "g": g, "b": b, "a": a}
-
-
-def _pose(pos: Any, quat_wxyz: Any) -> dict[str, Any]:
-    return {
-        "position": {"x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2])},
-        "orientation": {
-            "x": float(quat_wxyz[1]),
-            "y": float(quat_wxyz[2]),
-            "z": float(quat_wxyz[3]),
-            "w": float(quat_wxyz[0]),
-        },
-    }
-
-
-def _pick(holes: tuple[int, ...]) -> Any:
-    """Returns f(tokens) -> the tuple of tokens[h] for h in holes (a template's arguments)."""
-    if len(holes) == 1:
-        h = holes[0]
-        return lambda toks: (toks[h],)
-    return operator.itemgetter(*holes) if holes else (lambda toks: ())
-
-
-def frame_transform(stamp: Mapping[str, Any], frame: str, xyz: Sequence[Any],
-                    quat_xyzw: Sequence[Any]) -> dict[str, Any]:
-    """Returns the foxglove.FrameTransform of ``frame`` in the world frame."""
-    return {
-        "timestamp": dict(stamp),
-        "parent_frame_id": WORLD_FRAME,
-        "child_frame_id": frame,
-        "translation": dict(zip("xyz", xyz)),
-        "rotation": dict(zip("xyzw", quat_xyzw)),
-    }
-
-
-def entity(stamp: Mapping[str, int], frame_id: str, entity_id: str, **prims: Any) -> dict:
-    """Returns a foxglove.SceneEntity with every field the official schema requires."""
-    out: dict[str, Any] = {
-        "timestamp": dict(stamp),
-        "frame_id": frame_id,
-        "id": entity_id,
-        "lifetime": dict(_ZERO_DURATION),  # 0: until replaced
-        "frame_locked": bool(prims.pop("frame_locked", False)),
-        "metadata": [],
-    }
-    for k in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
-        out[k] = prims.pop(k, [])
-    if prims:
-        raise TypeError(f"unknown primitives {sorted(prims)}")
-    return out
 
 
 def tension_scale_text(params: Any) -> str:
@@ -178,9 +123,8 @@ class DeviceScene:
             int(m.jnt_qposadr[j]) if j >= 0 else -1
             for j in (mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"pulley_{p}_turn")
                       for p in PULLEY_NAMES)]
-        self._templates: dict[Any, tuple[bytes, Any]] = {}
-        #: (wrap addresses, wrap counts) -> (the drawn tendons' layout, their points' rows)
-        self._gather: dict[tuple[int, ...], tuple[tuple[tuple[int, int], ...], np.ndarray]] = {}
+        #: The logger's path: many instants at once, from templates (:meth:`instants`).
+        self._instants = InstantsEncoder(self)
         self.pose(0.0, 0.0, 0.0, 0.0)
 
     # -- static ---------------------------------------------------------------------
@@ -200,8 +144,8 @@ class DeviceScene:
         m = self.model
         kind, size = int(m.geom_type[g]), m.geom_size[g]
         pos, quat = m.geom_pos[g], m.geom_quat[g]
-        color = _color(self._rgba(g))
-        pose = _pose(pos, quat)
+        color = fox_color(self._rgba(g))
+        pose = fox_pose(pos, quat)
 
         def cube(sx: float, sy: float, sz: float) -> dict:
             return {"pose": pose, "size": {"x": sx, "y": sy, "z": sz}, "color": color}
@@ -234,7 +178,7 @@ class DeviceScene:
             axis = np.zeros(3)
             self._mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, half]), quat)
             caps = [
-                {"pose": _pose(pos + s * axis, quat), "size": dict.fromkeys("xyz", 2 * r),
+                {"pose": fox_pose(pos + s * axis, quat), "size": dict.fromkeys("xyz", 2 * r),
                  "color": color}
                 for s in (1.0, -1.0)
             ]
@@ -262,15 +206,15 @@ class DeviceScene:
         z = float(np.max(self.data.xpos[:, 2])) + 0.45  # over the device at rest
         steps = 6
         cubes = [{"pose": {"position": {"x": -0.3 + 0.12 * i, "y": 0.0, "z": z},
-                           "orientation": dict(_IDENTITY_POSE["orientation"])},
+                           "orientation": dict(IDENTITY_POSE["orientation"])},
                   "size": {"x": 0.1, "y": 0.02, "z": 0.04},
-                  "color": _color(SLACK_RGBA if i == 0 else self.tension_rgbas(
+                  "color": fox_color(SLACK_RGBA if i == 0 else self.tension_rgbas(
                       np.array([self.slack_force_n + (self.tension_red_n - self.slack_force_n)
                                 * (i - 1) / (steps - 2)]))[0])}
                  for i in range(steps)]
         text = {"pose": {"position": {"x": 0.0, "y": 0.0, "z": z + 0.1},
-                         "orientation": dict(_IDENTITY_POSE["orientation"])},
-                "billboard": True, "font_size": 14.0, "scale_invariant": True, "color": _WHITE,
+                         "orientation": dict(IDENTITY_POSE["orientation"])},
+                "billboard": True, "font_size": 14.0, "scale_invariant": True, "color": WHITE,
                 "text": self.scale_text()}
         return entity(stamp, WORLD_FRAME, LABEL_PREFIX + "rope_scale", cubes=cubes, texts=[text])
 
@@ -326,7 +270,7 @@ class DeviceScene:
         out[slack] = SLACK_RGBA
         return out
 
-    def _drawn_tendons(self) -> list[tuple[int, str, int, int]]:
+    def drawn_tendons(self) -> list[tuple[int, str, int, int]]:
         """Returns (tendon, name, first wrap point, wrap points) of the tendons with a path
         at the current pose (a fixed tendon, a joint coupling, has none to draw)."""
         d = self.data
@@ -337,16 +281,16 @@ class DeviceScene:
                 out.append((t, name, adr, num))
         return out
 
-    def _tendon_entity(self, stamp: Mapping[str, Any], t: int, name: str, pts: list[dict],
+    def tendon_entity(self, stamp: Mapping[str, Any], t: int, name: str, pts: list[dict],
                        rgba: Any) -> dict[str, Any]:
         m = self.model
         line = {
             "type": 0,  # LINE_STRIP
-            "pose": _IDENTITY_POSE,
+            "pose": IDENTITY_POSE,
             "thickness": 2.0 * float(m.tendon_width[t]),
             "scale_invariant": False,
             "points": pts,
-            "color": rgba if isinstance(rgba, dict) else _color(rgba),
+            "color": rgba if isinstance(rgba, dict) else fox_color(rgba),
             "colors": [],
             "indices": [],
         }
@@ -357,11 +301,11 @@ class DeviceScene:
         f = f"{force_n:.1f} N" if math.isfinite(force_n) else "n/a"
         return f"harness: F = {f}, torso z = {1e3 * torso_z_m:+.1f} mm"
 
-    def _label_entity(self, stamp: Mapping[str, Any], text: Any) -> dict[str, Any]:
+    def label_entity(self, stamp: Mapping[str, Any], text: Any) -> dict[str, Any]:
         label = {"pose": {"position": {"x": 0.12, "y": 0.0, "z": 0.05},
                           "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
                  "billboard": True, "font_size": 12.0, "scale_invariant": True,
-                 "color": _WHITE, "text": text}
+                 "color": WHITE, "text": text}
         return entity(stamp, "torso", LABEL_PREFIX + "harness", frame_locked=True,
                       texts=[label])
 
@@ -380,11 +324,11 @@ class DeviceScene:
                 else list(tensions))
         rgba = dict(zip(self.colored, self.tension_rgbas(np.array(tens, dtype=float))))
         ents = []
-        for t, name, adr, num in self._drawn_tendons():
+        for t, name, adr, num in self.drawn_tendons():
             pts = [{"x": x, "y": y, "z": z} for x, y, z in pts_all[adr : adr + num].tolist()]
-            ents.append(self._tendon_entity(stamp, t, name, pts, rgba.get(t, m.tendon_rgba[t])))
+            ents.append(self.tendon_entity(stamp, t, name, pts, rgba.get(t, m.tendon_rgba[t])))
         if torso_z_m is not None:
-            ents.append(self._label_entity(stamp, self.label_text(force_n, torso_z_m)))
+            ents.append(self.label_entity(stamp, self.label_text(force_n, torso_z_m)))
         return {"deletions": [], "entities": ents}
 
     # -- many instants at once (the logger's path) ------------------------------------------
@@ -403,136 +347,16 @@ class DeviceScene:
         diverged run). ``force_ref_n`` is not used (the colour scale is fixed).
 
         The same messages, written from templates (:func:`bws_mj.mcap.encoding.json_template`)
-        filled with the numbers of all instants formatted in one call: no dict per message.
+        filled with the numbers of all instants formatted in one call: no dict per message
+        (:class:`bws_mj.mcap.scene_instants.InstantsEncoder`).
         """
-        d = self.data
-        m = len(ns)
-        if m == 0:
-            return []
-        nb = len(self.body_frames) - 1
-        ex = [[*(float(tf["translation"][k]) for k in "xyz"),
-               *(float(tf["rotation"][k]) for k in "xyzw")] for tf in extra]
-        pos = np.zeros((m, nb + 1, 3))
-        quat = np.zeros((m, nb + 1, 4))
-        shown = np.zeros(m, dtype=bool)
-        pts: list[np.ndarray] = []  # per instant: the drawn tendons' wrap points
-        layouts: list[tuple[tuple[int, int], ...]] = []
-        poses = np.asarray(poses, dtype=float)
-        nw = len(self.wheel_qpos)
-        angles = (np.zeros((m, nw)) if pulley_angles is None or nw == 0
-                  else np.asarray(pulley_angles, dtype=float).reshape(m, nw))
-        finite = (np.all(np.isfinite(poses), axis=1) & np.all(np.isfinite(angles), axis=1)).tolist()
-        real = [(j, adr) for j, adr in enumerate(self.wheel_qpos) if adr >= 0]
-        qpos = d.qpos
-        replay = self._plant.pose_replayer(d, kinematics_only=True)
-        wrap = d.wrap_xpos.reshape(-1, 3)
-        xpos, xquat, wrapadr, wrapnum = d.xpos, d.xquat, d.ten_wrapadr, d.ten_wrapnum  # views
-        gather = self._gather
-        angle_rows = angles.tolist()
-        for i, pose in enumerate(poses.tolist()):
-            if not finite[i]:
-                pts.append(np.zeros(0))
-                layouts.append(())
-                continue
-            for j, adr in real:
-                qpos[adr] = angle_rows[i][j]
-            # Kinematics only (replay_pose): the picture needs no dynamics.
-            replay(*pose)
-            shown[i] = True
-            pos[i] = xpos
-            quat[i] = xquat
-            key = (*wrapadr.tolist(), *wrapnum.tolist())
-            hit = gather.get(key)
-            if hit is None:  # the tendons drawn at this wrapping, and their points' rows
-                drawn = self._drawn_tendons()
-                idx = np.array([a for _, _, adr, num in drawn for a in range(adr, adr + num)],
-                               dtype=np.int64)
-                hit = gather[key] = (tuple((t, num) for t, _, _, num in drawn), idx)
-            layouts.append(hit[0])
-            pts.append(wrap[hit[1]].ravel())
-        tf_vals = np.concatenate(
-            [pos[:, 1:], quat[:, 1:, [1, 2, 3, 0]]], axis=2).reshape(m, 7 * nb)
-        if ex:
-            tf_vals = np.hstack([tf_vals, np.tile(np.ravel(ex), (m, 1))])
-        shown &= np.all(np.isfinite(tf_vals), axis=1)
-        f = np.asarray(force_n, dtype=float).reshape(m)
-        nc = len(self.colored)
-        tens = (np.repeat(f[:, None], nc, axis=1) if tensions is None or not self.section_ids
-                else np.asarray(tensions, dtype=float).reshape(m, nc))
-        rgba = self.tension_rgbas(tens).reshape(m, 4 * nc)
-        line_vals = [np.concatenate([p, c]) for p, c in zip(pts, rgba)]
-        lens = np.fromiter(map(len, line_vals), dtype=np.int64, count=m)  # >= 4: the colour
-        offs = np.zeros(m, dtype=np.int64)
-        np.cumsum(lens[:-1], out=offs[1:])
-        flat = np.concatenate(line_vals)
-        shown &= np.logical_and.reduceat(np.isfinite(flat), offs)  # all of each instant's
-        tf_tmpl, tf_holes = self._tf_template(tuple(str(tf["child_frame_id"]) for tf in extra))
-        pick_tf = _pick(tf_holes)
-        tf_vals[~shown] = 0.0
-        tf_toks = float_tokens(tf_vals)
-        flat[np.repeat(~shown, lens)] = 0.0
-        line_toks = float_tokens(flat)
-        z = poses[:, 3].tolist()
-        fl = f.tolist()
-        w = tf_vals.shape[1]
-        out: list[tuple[bytes, bytes] | None] = []
-        at = 0
-        for i in range(m):
-            n_line = len(line_vals[i])
-            lt, at = line_toks[at : at + n_line], at + n_line
-            if not shown[i]:
-                out.append(None)
-                continue
-            sec, nsec = divmod(int(ns[i]), 1_000_000_000)
-            st = [b"%d" % sec, b"%d" % nsec]
-            toks = st + tf_toks[i * w : (i + 1) * w]
-            ln_tmpl, pick_ln = self._lines_template(layouts[i])
-            ltoks = st + lt
-            ltoks.append(orjson.dumps(self.label_text(fl[i], z[i])))
-            out.append((tf_tmpl % pick_tf(toks), ln_tmpl % pick_ln(ltoks)))
-        return out
+        return self._instants.instants(ns, poses, force_n, extra, pulley_angles=pulley_angles,
+                                       tensions=tensions)
 
-    def _tf_template(self, extra: tuple[str, ...]) -> tuple[bytes, tuple[int, ...]]:
-        """Returns the template of a FrameTransforms of the bodies and the frames extra:
-        holes 0, 1: sec, nsec; then 7 per frame (translation x y z, rotation x y z w)."""
-        key = ("tf", extra)
-        hit = self._templates.get(key)
-        if hit is None:
-            st = {"sec": hole(0), "nsec": hole(1)}
-            frames = self.body_frames[1:] + list(extra)
-            tfs = [frame_transform(st, f, [hole(2 + 7 * j + c) for c in range(3)],
-                                   [hole(5 + 7 * j + c) for c in range(4)])
-                   for j, f in enumerate(frames)]
-            hit = self._templates[key] = json_template({"transforms": tfs})
-        return hit
-
-    def _lines_template(self, layout: tuple[tuple[int, int], ...]) -> tuple[bytes, Any]:
-        """Returns the template of the tendons' SceneUpdate for a layout ((tendon, wrap
-        points), ...) and f(tokens) -> its arguments (:func:`_pick`): holes 0, 1: sec, nsec;
-        then each tendon's points x y z in turn; then r g b a of each coloured tendon (the
-        rope, or the sections: ``colored``); then the harness label's text."""
-        key = ("lines", layout)
-        hit = self._templates.get(key)
-        if hit is None:
-            st = {"sec": hole(0), "nsec": hole(1)}
-            names = dict(self.tendons)
-            h = 2
-            ents = []
-            n_pts = sum(num for _, num in layout)
-            base = 2 + 3 * n_pts
-            colors = {t: {c: hole(base + 4 * k + j) for j, c in enumerate("rgba")}
-                      for k, t in enumerate(self.colored)}
-            for t, num in layout:
-                pts = []
-                for _ in range(num):
-                    pts.append({"x": hole(h), "y": hole(h + 1), "z": hole(h + 2)})
-                    h += 3
-                rgba = colors.get(t, self.model.tendon_rgba[t])
-                ents.append(self._tendon_entity(st, t, names[t], pts, rgba))
-            ents.append(self._label_entity(st, hole(base + 4 * len(self.colored))))
-            tmpl, holes = json_template({"deletions": [], "entities": ents})
-            hit = self._templates[key] = (tmpl, _pick(holes))
-        return hit
+    def kinematics_replayer(self) -> Any:
+        """Returns f(motor angle, trolley 1, trolley 2, torso z) that poses the model
+        (kinematics only: ``bws_mj.plants.mujoco.plant.pose_replayer``)."""
+        return self._plant.pose_replayer(self.data, kinematics_only=True)
 
     # -- camera ---------------------------------------------------------------------------
     def camera(
