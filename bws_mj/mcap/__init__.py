@@ -16,6 +16,7 @@ Modules, each one thing:
 This package is ``bws_mj.mcap``; the third-party library stays ``mcap`` (absolute imports).
 """
 
+from bws_mj.mcap.attachments import LAYOUT_NAME, layout_text
 from bws_mj.mcap.encoding import time_ns
 from bws_mj.mcap.provenance import git_commit
 from bws_mj.mcap.reader import (
@@ -58,7 +59,7 @@ from bws_mj.mcap.schemas import (
     foxglove_schema,
     logged_columns,
 )
-from bws_mj.mcap.writer import CHUNK_SIZE_BYTES, LAYOUT_NAME, VIZ_RATE_HZ, RunLogger, layout_text
+from bws_mj.mcap.writer import CHUNK_SIZE_BYTES, VIZ_RATE_HZ, RunLogger
 
 __all__ = [
     "ALL_SERIES_CHANNELS",
