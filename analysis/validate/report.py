@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -188,7 +188,69 @@ def run_validation(
     prac_rate = prac.design.control_rate_hz  # before a device override un-states the design
     if mujoco_params:
         prac = prac.replace({"device": asdict(mj_params.device)})
-    prac_label = f"{prac_rate / 1000:g} kHz gain set"
+    v = _Validation(params, make_plant, store, quick=quick, seed=seed, rate_hz=rate,
+                    practical=prac, practical_rate_hz=prac_rate)
+    eff = _submit_effects(v, rope_effects=rope_effects, say=say)
+    rope_pending = None
+    if rope_effects:
+        say("shipped gain sets on the sectioned rope; rope-stiffness mismatch")
+        rope_pending = (store.call(gainset_rope_check, quick=quick),
+                        store.call(stiffness_mismatch, quick=quick))
+    say("validity envelopes over torso amplitude and stride frequency")
+    env_pending = _submit_envelopes(v)
+    if executor is not None:
+        cl_checks, cl_infos, runs = closed_loop_results(params, cl)
+        integ = integrator_check(params, runs, rate, store)
+    ol_checks, ol_info = ol.result()
+    res = _Results(
+        cl_infos, runs, integ, ol_info,
+        eff_rows=[row for pending in eff for row in effects_rows(pending)],
+        envs=[envelope_result(pending) for pending in env_pending],
+        rope_rows=[h.result() for h in rope_pending] if rope_pending else None)
+    return write_report(out, ol_checks + cl_checks, _sections(v, res, rw.Figures(out)))
+
+
+@dataclass(frozen=True)
+class _Validation:
+    """What every study of a validation runs with: the parameters of the lumped plant and
+    the controllers, the MuJoCo plant's factory, the run store, quick mode, the noise seed,
+    the control rate [Hz], and the practical gain set (on the MuJoCo plant's device) with
+    the rate [Hz] it was designed for."""
+
+    params: ParamSet
+    make_plant: PlantFactory
+    store: Any
+    quick: bool
+    seed: int
+    rate_hz: float
+    practical: ParamSet
+    practical_rate_hz: float
+
+    @property
+    def practical_label(self) -> str:
+        return f"{self.practical_rate_hz / 1000:g} kHz gain set"
+
+
+@dataclass(frozen=True)
+class _Results:
+    """The studies' results the report is written from."""
+
+    cl_infos: Any
+    runs: Any
+    integ: Any
+    ol_info: dict[str, Any]
+    eff_rows: list[Any]
+    envs: list[Any]
+    rope_rows: list[Any] | None
+
+
+def _submit_effects(v: _Validation, *, rope_effects: bool, say: Callable[[str], None]
+                    ) -> list[Any]:
+    """Submits the effects studies (the practical set; and Table 1's gains, but in quick
+    mode; with ``rope_effects`` those of the sectioned rope too); returns them pending."""
+    prac, prac_rate, prac_label = v.practical, v.practical_rate_hz, v.practical_label
+    quick = v.quick
+    params, make_plant, rate, seed, store = v.params, v.make_plant, v.rate_hz, v.seed, v.store
     say("effects of the richer MuJoCo model")
     eff = [
         submit_effects(
@@ -224,38 +286,36 @@ def run_validation(
                 params, make_plant, quick=quick, rate_hz=rate, label="Table 1 gains", seed=seed,
                 store=store, studies=ROPE_EFFECTS_STUDY,
             ))
-    rope_pending = None
-    if rope_effects:
-        say("shipped gain sets on the sectioned rope; rope-stiffness mismatch")
-        rope_pending = (store.call(gainset_rope_check, quick=quick),
-                        store.call(stiffness_mismatch, quick=quick))
-    say("validity envelopes over torso amplitude and stride frequency")
-    env_pending = [
+    return eff
+
+
+def _submit_envelopes(v: _Validation) -> list[Any]:
+    """Submits the validity envelopes of the practical set (ENVELOPES); returns them pending."""
+    return [
         submit_envelope(
-            prac,
-            make_plant,
-            quick=quick,
-            rate_hz=prac_rate,
+            v.practical,
+            v.make_plant,
+            quick=v.quick,
+            rate_hz=v.practical_rate_hz,
             effects=e,
             name=n,
-            seed=seed,
-            store=store,
+            seed=v.seed,
+            store=v.store,
         )
         for n, e in ENVELOPES.items()
     ]
-    if executor is not None:
-        cl_checks, cl_infos, runs = closed_loop_results(params, cl)
-        integ = integrator_check(params, runs, rate, store)
-    ol_checks, ol_info = ol.result()
-    eff_rows = [row for pending in eff for row in effects_rows(pending)]
-    envs = [envelope_result(pending) for pending in env_pending]
-    figures = rw.Figures(out)
-    plot_closed_loop(figures, runs)
-    plot_open_loop(figures, ol_info)
-    for e in envs:
+
+
+def _sections(v: _Validation, res: _Results, figures: rw.Figures) -> dict[str, Any]:
+    """Plots the studies into ``figures``; returns the report's sections (its markdown
+    included)."""
+    params, rate, quick = v.params, v.rate_hz, v.quick
+    plot_closed_loop(figures, res.runs)
+    plot_open_loop(figures, res.ol_info)
+    for e in res.envs:
         plot_envelope(figures, e)
-    fr = ol_info["frequency_response"]
-    rope_rows = [h.result() for h in rope_pending] if rope_pending else None
+    fr = res.ol_info["frequency_response"]
+    rope_rows = res.rope_rows
     md = {
         "Set-up": " ".join(
             (
@@ -266,16 +326,17 @@ def run_validation(
         )
         + (" **Quick mode: short horizons.**" if quick else ""),
         "Closed-loop agreement": (
-            closed_loop_note(cl_infos)
+            closed_loop_note(res.cl_infos)
             + "\n\n"
-            + closed_loop_markdown(cl_infos)
-            + integrator_markdown(integ)
+            + closed_loop_markdown(res.cl_infos)
+            + integrator_markdown(res.integ)
         ),
         "Frequency response (motor torque to rope force)": frequency_response_markdown(fr),
         "Where the lumped model breaks": effects_markdown(
-            eff_rows, params, quick_note=f"Quick mode: {prac_label} only." if quick else ""
+            res.eff_rows, params,
+            quick_note=f"Quick mode: {v.practical_label} only." if quick else ""
         ),
-        "Validity envelope": "\n\n".join(envelope_markdown(e) for e in envs),
+        "Validity envelope": "\n\n".join(envelope_markdown(e) for e in res.envs),
         "Figures": "\n".join(rw.figure_links(figures.paths)),
     }
     if rope_rows:
@@ -285,20 +346,16 @@ def run_validation(
         md["Validity envelope: rope-stiffness mismatch"] = stiffness_mismatch_markdown(
             rope_rows[1], quick=quick)
         md["Figures"] = figures_md
-    return write_report(
-        out,
-        ol_checks + cl_checks,
-        {
-            "quick": quick,
-            "control_rate_hz": rate,
-            "closed_loop": cl_infos,
-            "frequency_response": fr,
-            "effects": eff_rows,
-            "envelopes": envs,
-            "integrator_check": integ,
-            "figures": [p.name for p in figures.paths],
-            "rope_gainsets": rope_rows[0] if rope_rows else None,
-            "rope_stiffness_mismatch": rope_rows[1] if rope_rows else None,
-            "markdown": md,
-        },
-    )
+    return {
+        "quick": quick,
+        "control_rate_hz": rate,
+        "closed_loop": res.cl_infos,
+        "frequency_response": fr,
+        "effects": res.eff_rows,
+        "envelopes": res.envs,
+        "integrator_check": res.integ,
+        "figures": [p.name for p in figures.paths],
+        "rope_gainsets": rope_rows[0] if rope_rows else None,
+        "rope_stiffness_mismatch": rope_rows[1] if rope_rows else None,
+        "markdown": md,
+    }
