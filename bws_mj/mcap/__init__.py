@@ -7,9 +7,15 @@ Modules, each one thing:
 - :mod:`bws_mj.mcap.provenance`: metadata records (version, git commit, command line,
   parameters, scenario, how the run ended);
 - :mod:`bws_mj.mcap.writer`: :class:`RunLogger`, the writer of a run (public mcap API,
-  log-time order); :mod:`bws_mj.mcap.events`: its events and running metrics;
+  log-time order); its parts: :mod:`bws_mj.mcap.stream` (the file in log-time order),
+  :mod:`bws_mj.mcap.series` (the columns a run logs and their channels),
+  :mod:`bws_mj.mcap.row_batch` (a batch's records, other messages merged after their
+  rows), :mod:`bws_mj.mcap.scene_stream` (the 3D scene's part of the file),
+  :mod:`bws_mj.mcap.attachments` (layout, parameters, MJCF); :mod:`bws_mj.mcap.events`:
+  its events and running metrics;
 - :mod:`bws_mj.mcap.scene3d`: the device in 3D (foxglove.SceneUpdate, FrameTransforms,
-  CameraCalibration) from the compiled MuJoCo scene model;
+  CameraCalibration) from the compiled MuJoCo scene model; :mod:`bws_mj.mcap.scene_instants`
+  its messages of many instants at once, :mod:`bws_mj.mcap.scene_entities` their pieces;
 - :mod:`bws_mj.mcap.reader`: :func:`read_info`, :func:`iter_messages`,
   :func:`read_timeseries`, recovery of truncated files.
 
