@@ -17,8 +17,8 @@ import numpy as np
 
 from analysis import lyapunov
 from analysis.gain_design import RADIUS_TARGET
-from analysis.plotting import pyplot, save_figure
 from analysis.report import markdown, table, write_report
+from analysis.stability_plots import plot_all
 from bws_mj import stability as st
 from bws_mj.loop import default_rate_hz, simulate
 from bws_mj.params import ParamSet
@@ -166,66 +166,6 @@ def lyapunov_section(
     return summaries, series
 
 
-def _plot_all(out: Path, rep: dict[str, Any], params: ParamSet, controller: st.ControllerSpec,
-              series: dict[str, dict[str, np.ndarray]]) -> list[str]:
-    plt = pyplot()
-    files = []
-    # z-plane at the control rate.
-    fig, ax = plt.subplots(figsize=(5, 5))
-    th = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(np.cos(th), np.sin(th), "k-", lw=0.8, label="|z| = 1")
-    ax.plot(RADIUS_TARGET * np.cos(th), RADIUS_TARGET * np.sin(th), "k--", lw=0.8,
-            label=f"|z| = {RADIUS_TARGET:g}")
-    z = np.array([complex(a, b) for a, b, _ in rep["sampled"]["eigenvalues_z"]])
-    ax.plot(z.real, z.imag, "rx", ms=8, label="closed-loop eigenvalues")
-    ax.set_aspect("equal")
-    ax.set_title(f"sampled loop at {rep['control_rate_hz']:g} Hz (radius {rep['sampled']['spectral_radius']:.4f})")
-    ax.legend(fontsize=7, loc="lower left")
-    files.append(save_figure(fig, out / "eigenvalues_z.png", dpi=110).name)
-    # Radius against rate.
-    fmin = rep["minimum_rate"]["stable_hz"]
-    rates = np.geomspace(0.5 * fmin, 50 * fmin, 80)
-    rho = [st.spectral_radius(params, controller, f) for f in rates]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.semilogx(rates, rho, "b-")
-    ax.axhline(1.0, color="k", lw=0.8)
-    ax.axhline(RADIUS_TARGET, color="k", ls="--", lw=0.8)
-    ax.axvline(fmin, color="r", lw=0.8, label=f"minimum stable {fmin:.4g} Hz")
-    ax.set_ylim(min(0.9, min(rho) - 0.01), min(1.5, max(rho) + 0.05))
-    ax.set_xlabel("control rate [Hz]")
-    ax.set_ylabel("spectral radius")
-    ax.legend(fontsize=8)
-    files.append(save_figure(fig, out / "radius_vs_rate.png", dpi=110).name)
-    # Lyapunov functions.
-    if series:
-        n = len(series)
-        fig, axes = plt.subplots(n, 2, figsize=(11, 2.4 * n), squeeze=False)
-        for row, (key, s) in enumerate(series.items()):
-            t = s["t_s"]
-            sel = t >= LYAPUNOV_AFTER_S
-            if not sel.any():
-                axes[row, 0].set_title(f"{key}: ended before {LYAPUNOV_AFTER_S:g} s", fontsize=9)
-                continue
-            ax = axes[row, 0]
-            ax.plot(t[sel], s["L_J"][sel] - (s["L_J"][sel].min() if "adaptive" in key else 0.0), "b-")
-            ax.set_ylabel("L [J]" + (" - min" if "adaptive" in key else ""))
-            ax.set_title(key, fontsize=9)
-            ax = axes[row, 1]
-            ax.plot(t[sel], s["L_dot_measured_W"][sel], "k-", lw=1.0, label="L' measured")
-            ax.plot(t[sel], s["claimed_W"][sel], "g--", lw=0.8, label="-s^T K_D s (proof)")
-            ax.plot(t[sel], s["cross_W"][sel], "r-", lw=0.8, label="a4 r s_p (theta_ad' - theta_a')")
-            ax.plot(t[sel], s["disturbance_W"][sel], "m:", lw=0.8, label="s^T d (hidden torso)")
-            pos = sel & (s["L_dot_measured_W"] > 0)
-            ax.fill_between(t, 0, s["L_dot_measured_W"], where=pos, color="orange", alpha=0.4, label="L' > 0")
-            ax.set_ylabel("[W]")
-            if row == 0:
-                ax.legend(fontsize=6, loc="upper right")
-        for ax in axes[-1]:
-            ax.set_xlabel("t [s]")
-        files.append(save_figure(fig, out / "lyapunov.png", dpi=100).name)
-    return files
-
-
 def build(
     params: ParamSet,
     controller: str,
@@ -274,39 +214,58 @@ def build(
     rep["minimum_rate"] = minimum_rate_section(params, spec, run=runner)
     series: dict[str, dict[str, np.ndarray]] = {}
     if lyapunov_duration_s > 0:
-        forced = bool((design or {}).get("design_overridden"))
-        ctls = tuple(c for c in PAPER_CONTROLLERS if forced or params.design.allows(c))
-        skipped = [c for c in PAPER_CONTROLLERS if c not in ctls]
-        if skipped:
-            rep["lyapunov_skipped"] = skipped
-        rep["lyapunov"], series = lyapunov_section(params, rate, duration_s=lyapunov_duration_s,
-                                                   controllers=ctls)
+        series = _lyapunov_runs(rep, params, rate, lyapunov_duration_s,
+                                forced=bool((design or {}).get("design_overridden")))
+    rep.update(_design_studies(params, gainsets=gainsets, mujoco=mujoco,
+                               adaptive_safety=adaptive_safety))
+    rep["plots"] = (plot_all(out, rep, params, spec, series, after_s=LYAPUNOV_AFTER_S)
+                    if plots else [])
+    write_report(out, "stability", rep, to_markdown(rep))
+    return rep
+
+
+def _lyapunov_runs(rep: dict[str, Any], params: ParamSet, rate: float, duration_s: float, *,
+                   forced: bool) -> dict[str, dict[str, np.ndarray]]:
+    """Adds the Lyapunov section to ``rep`` (the paper controllers the gains were designed
+    for, or both where ``forced``); returns the runs' Lyapunov series."""
+    ctls = tuple(c for c in PAPER_CONTROLLERS if forced or params.design.allows(c))
+    skipped = [c for c in PAPER_CONTROLLERS if c not in ctls]
+    if skipped:
+        rep["lyapunov_skipped"] = skipped
+    rep["lyapunov"], series = lyapunov_section(params, rate, duration_s=duration_s,
+                                               controllers=ctls)
+    return series
+
+
+def _design_studies(params: ParamSet, *, gainsets: bool, mujoco: bool,
+                    adaptive_safety: bool) -> dict[str, Any]:
+    """Returns the optional sections: the shipped gain sets (lumped; on the MuJoCo plant)
+    and the adaptive-safety study."""
+    studies: dict[str, Any] = {}
     if gainsets:
         from analysis.gain_design import design_rates_hz, evaluate_all, paper_structure_limit
 
-        rep["gainsets"] = evaluate_all()
+        studies["gainsets"] = evaluate_all()
         # At the rates the shipped gain sets were designed for.
-        rep["paper_structure_limit"] = [paper_structure_limit(f) for f in design_rates_hz()]
+        studies["paper_structure_limit"] = [paper_structure_limit(f) for f in design_rates_hz()]
     if mujoco:
         from analysis.gain_design import load_gainset, paper_structure_gainset_names
         from analysis.gain_design_mujoco import evaluate_mujoco
 
-        rep["mujoco"] = [row for n in paper_structure_gainset_names()
-                          for row in evaluate_mujoco(load_gainset(n))]
+        studies["mujoco"] = [row for n in paper_structure_gainset_names()
+                             for row in evaluate_mujoco(load_gainset(n))]
     if adaptive_safety:
         from analysis import adaptive_safety as ads
 
         floor = ads.a4_stability_floor(params)
-        rep["adaptive_safety"] = {
+        studies["adaptive_safety"] = {
             "a4_stability_floor_ns_per_m": floor,
             "projection_floor_1": ads.projection_study(params),
             "projection_floor_1.25x_stability": ads.projection_study(
                 params, compensations=("none",), a4_min_ns_per_m=round(1.25 * floor, 1)),
             "initial_estimate_sweep": ads.initial_estimate_sweep(params),
         }
-    rep["plots"] = _plot_all(out, rep, params, spec, series) if plots else []
-    write_report(out, "stability", rep, to_markdown(rep))
-    return rep
+    return studies
 
 
 def _c(v: list[float]) -> str:
@@ -344,10 +303,30 @@ def summary_lines(rep: dict[str, Any]) -> list[str]:
 
 def to_markdown(rep: dict[str, Any]) -> str:
     """Returns the report as markdown."""
-    c, s, m = rep["continuous"], rep["sampled"], rep["minimum_rate"]
     L = [f"# Stability report: {rep['controller']}", ""]
     L += ["Gains: " + ", ".join(f"{k} = {v:g}" for k, v in rep["gains"].items())
           + (f", Lambda_i = {rep['lambda_i_per_s2']:g} 1/s^2" if "lambda_i_per_s2" in rep else ""), ""]
+    L += _md_continuous(rep["continuous"])
+    L += _md_sampled(rep["sampled"])
+    L += _md_minimum_rate(rep["minimum_rate"])
+    if "lyapunov" in rep:
+        L += _md_lyapunov(rep["lyapunov"])
+    if rep.get("lyapunov_skipped"):
+        L += ["", (f"Lyapunov runs not made for {' and '.join(rep['lyapunov_skipped'])}: the gains "
+              "were not designed for it ([design]; `--force` runs it)."), ""]
+    if "gainsets" in rep:
+        L += _md_gainsets(rep)
+    if "mujoco" in rep:
+        L += _md_mujoco(rep["mujoco"])
+    if "adaptive_safety" in rep:
+        L += _md_adaptive_safety(rep["adaptive_safety"])
+    L += ["", "Plots: " + ", ".join(rep.get("plots", []))]
+    return markdown(L)
+
+
+def _md_continuous(c: dict[str, Any]) -> list[str]:
+    """Returns the section of the continuous-time loop."""
+    L: list[str] = []
     L += ["## Continuous time (lumped plant, Eq. (1), law (A6)-(A8))", ""]
     if c["note"]:
         L += [c["note"], ""]
@@ -358,6 +337,12 @@ def to_markdown(rep: dict[str, Any]) -> str:
           + ", ".join(f"{k} = {v:.6g}" for k, v in c["predicted_poles_exact_model"].items()) + ".",
           (f"Independent check (finite-difference Jacobian of `closed_loop_rhs`): max relative "
           f"eigenvalue difference {c['max_relative_difference']:.2e}."), ""]
+    return L
+
+
+def _md_sampled(s: dict[str, Any]) -> list[str]:
+    """Returns the section of the sampled loop."""
+    L: list[str] = []
     L += [f"## Sampled loop at {s['control_rate_hz']:g} Hz", "",
           (f"Spectral radius {s['spectral_radius']:.6f}: {'stable' if s['stable'] else '**unstable**'}. "
           f"Margin {RADIUS_TARGET:g} on all eigenvalues: {'met' if s['margin_0p98_all_eigenvalues'] else 'not met'} "
@@ -366,6 +351,12 @@ def to_markdown(rep: dict[str, Any]) -> str:
     L += table(("z", "abs(z)", "equivalent continuous [1/s]"),
                [(_c(zz[:2]), f"{zz[2]:.6f}", _c(eq))
                 for zz, eq in zip(s["eigenvalues_z"], s["equivalent_continuous_per_s"])])
+    return L
+
+
+def _md_minimum_rate(m: dict[str, Any]) -> list[str]:
+    """Returns the section of the minimum stable control rate (and its simulation check)."""
+    L: list[str] = []
     L += ["", "## Minimum stable control rate", "",
           f"Bisection: stable at {m['stable_hz']:.6g} Hz (radius {m['radius_at_stable']:.6f}), "
           f"unstable at {m['unstable_hz']:.6g} Hz"
@@ -376,79 +367,94 @@ def to_markdown(rep: dict[str, Any]) -> str:
               f"stable={ck['above_stable']}, final abs(s_p)/peak {ck['above_final_over_peak_s_p']:.2e}; at "
               f"{ck['below_rate_hz']:.6g} Hz stable={ck['below_stable']} (ended at {ck['below_diverged_at_s']:.4g} s). "
               f"Agreement: {ck['agrees']}.")]
-    if "lyapunov" in rep:
-        L += ["", "## Lyapunov functions along simulated runs", "",
-              ("L = 1/2 s^T M1 s (73) with M1 = diag(a1, a2/2), plus 1/2 a~^T Gamma^-1 a~ (90) for the "
-              "adaptive law. The proofs claim L' = -s^T K_D s. The step docs/paper_notes.md "
-              "points to "
-              "((69)/(86): the actual motor velocity put into the set-velocity equation) leaves the "
-              "cross term a4 r s_p (theta_ad' - theta_a'); hidden torso terms add s^T d. Figures for "
-              f"t >= {LYAPUNOV_AFTER_S:g} s (the log cannot resolve the first poles, ~4e5/s):"), ""]
-        after = [(key, v["ended"], v[f"after_{LYAPUNOV_AFTER_S:g}s"]) for key, v in rep["lyapunov"].items()]
-        L += table(("run", "ended", "L' > 0 [% of t]", "max L' [W]", "at t [s]", "rms -s^T K_D s [W]",
-                    "rms cross [W]", "max abs(cross)/abs(claimed)", "rms s^T d [W]", "rms residual [W]"),
-                   [(key, ended, f"{100 * a['fraction_L_dot_positive']:.2f}", f"{a['max_L_dot_W']:.3g}",
-                     f"{a['t_of_max_L_dot_s']:.4g}", f"{a['rms_claimed_W']:.3g}", f"{a['rms_cross_W']:.3g}",
-                     f"{a['max_cross_over_claimed']:.3g}", f"{a['rms_disturbance_W']:.3g}",
-                     f"{a['rms_residual_W']:.3g}") for key, ended, a in after])
-        L += ["", f"The start (first {LYAPUNOV_START_S * 1e3:g} ms, logged every control period):", ""]
-        nan = float("nan")
-        start = [(key, v["start_every_period"]) for key, v in rep["lyapunov"].items()]
-        L += table(("run", "L(0) [J]", "L(end) [J]", "L' > 0 [% of t]", "max L' [W]", "rms -s^T K_D s [W]",
-                    "rms cross [W]", "rms residual [W]"),
-                   [(key, f"{a['L_start_J']:.6g}", f"{a['L_end_J']:.6g}", f"{100 * a['fraction_L_dot_positive']:.2f}",
-                     f"{a['max_L_dot_W']:.3g}", f"{a.get('rms_claimed_W', nan):.3g}",
-                     f"{a.get('rms_cross_W', nan):.3g}", f"{a.get('rms_residual_W', nan):.3g}")
-                    for key, a in start])
-    if rep.get("lyapunov_skipped"):
-        L += ["", (f"Lyapunov runs not made for {' and '.join(rep['lyapunov_skipped'])}: the gains "
-              "were not designed for it ([design]; `--force` runs it)."), ""]
-    if "gainsets" in rep:
-        from analysis import gain_design as gd
+    return L
 
-        force_n = ParamSet().reference.constant_force_n  # the gain sets keep the reference
-        L += ["", (f"## Gain sets for practical rates (lumped, {gd.EVAL_COMPENSATION} compensation, "
-              f"{force_n:g} N, torso (101))"), "",
-              ("| set | controller | rate [Hz] | radius | radius, 1-period delay | min rate [Hz] | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | "
-              f"abs(torque) <= {gd.MAX_TORQUE_TARGET_NM:g} from [s] | whole-run max abs(torque) [N m] | sigmoid (102) whole-run [N m] | targets |"),
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for g in rep["gainsets"]:
-            L.append(f"| {g['name']} | {g['controller']} | {g['control_rate_hz']:g} | {g['spectral_radius']:.4f} | "
-                     f"{g['spectral_radius_with_delay']:.4f} | "
-                     f"{g['minimum_stable_rate_hz']:.4g} | {g['max_force_error_after_5s_N']:.3f} | "
-                     f"{g['max_abs_torque_after_5s_Nm']:.3f} | {g['torque_within_target_from_s']:.4g} | "
-                     f"{g['max_abs_torque_whole_run_Nm']:.4g} | {g.get('sigmoid_max_abs_torque_whole_run_Nm', float('nan')):.4g} | "
-                     f"{'met' if g['meets_all'] else 'NOT met'} |")
-        for lim in rep.get("paper_structure_limit", []):
-            if lim.get("candidates"):
-                L.append(f"\nPaper structure at {lim['rate_hz']:g} Hz: largest K_Dp Lambda_p with radius <= {RADIUS_TARGET:g} "
-                         f"{lim['max_kdp_lambda_p']:.3g} (about {lim['needed_kdp_lambda_p_approx']:.3g} needed); best "
-                         f"predicted error {lim['best_predicted_error_N']:.3g} N.")
-    if "mujoco" in rep:
-        from analysis import gain_design as gd, gain_design_mujoco as gdm
 
-        force_n = ParamSet().reference.constant_force_n
-        L += ["", (f"## Gain sets on the MuJoCo plant ({gd.EVAL_COMPENSATION} compensation, {force_n:g} N, "
-              f"{gd.EVAL_DURATION_S:g} s, {gdm.MUJOCO_SUBSTEPS} physics steps per period)"), "",
-              "| set | effects | ended | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | targets |", "|---|---|---|---|---|---|"]
-        for r in rep["mujoco"]:
-            e, q = r["max_force_error_after_5s_N"], r["max_abs_torque_after_5s_Nm"]
-            L.append(f"| {r['gainset']} | {r['case']} | {r['ended']} | {e if e is None else f'{e:.4g}'} | "
-                     f"{q if q is None else f'{q:.4g}'} | "
-                     f"{'met' if r['meets_error'] and r['meets_torque_after_5s'] else 'NOT met'} |")
-    if "adaptive_safety" in rep:
-        a = rep["adaptive_safety"]
-        L += ["", "## Adaptive law: projection of a_hat_4 and initial estimates", "",
-              f"Sampled-stability floor of a_hat_4 at the Table 1 rate: {a['a4_stability_floor_ns_per_m']:.4g} N s/m.", ""]
-        L += table(("compensation", "projection", "floor [N s/m]", "ended", "simulated [s]",
-                    "a_hat_4 drift [(N s/m)/s]", "min a_hat_4", "max error [N]"),
-                   [(r["compensation"], r["projection"], f"{r['a4_min_ns_per_m']:g}", r["ended"],
-                     f"{r['simulated_s']:.4g}", f"{r['drift_rate_per_s']:.3g}", f"{r['a_hat_4_min']:.4g}",
-                     r["max_force_error_N"] if r["max_force_error_N"] is None else round(r["max_force_error_N"], 3))
-                    for r in a["projection_floor_1"] + a["projection_floor_1.25x_stability"]])
-        L += [""] + table(("a_hat(0)/a", "ended", "max error [N]", "rms error [N]", "a_hat_4 drift [(N s/m)/s]"),
-                          [(f"{r['initial_estimate_ratio']:g}", r["ended"], f"{r['max_force_error_N']:.3f}",
-                            f"{r['rms_force_error_N']:.3f}", f"{r['drift_rate_per_s']:.3g}")
-                           for r in a["initial_estimate_sweep"]])
-    L += ["", "Plots: " + ", ".join(rep.get("plots", []))]
-    return markdown(L)
+def _md_lyapunov(lyapunov: dict[str, Any]) -> list[str]:
+    """Returns the section of the Lyapunov functions along simulated runs."""
+    L: list[str] = []
+    L += ["", "## Lyapunov functions along simulated runs", "",
+          ("L = 1/2 s^T M1 s (73) with M1 = diag(a1, a2/2), plus 1/2 a~^T Gamma^-1 a~ (90) for the "
+          "adaptive law. The proofs claim L' = -s^T K_D s. The step docs/paper_notes.md "
+          "points to "
+          "((69)/(86): the actual motor velocity put into the set-velocity equation) leaves the "
+          "cross term a4 r s_p (theta_ad' - theta_a'); hidden torso terms add s^T d. Figures for "
+          f"t >= {LYAPUNOV_AFTER_S:g} s (the log cannot resolve the first poles, ~4e5/s):"), ""]
+    after = [(key, v["ended"], v[f"after_{LYAPUNOV_AFTER_S:g}s"]) for key, v in lyapunov.items()]
+    L += table(("run", "ended", "L' > 0 [% of t]", "max L' [W]", "at t [s]", "rms -s^T K_D s [W]",
+                "rms cross [W]", "max abs(cross)/abs(claimed)", "rms s^T d [W]", "rms residual [W]"),
+               [(key, ended, f"{100 * a['fraction_L_dot_positive']:.2f}", f"{a['max_L_dot_W']:.3g}",
+                 f"{a['t_of_max_L_dot_s']:.4g}", f"{a['rms_claimed_W']:.3g}", f"{a['rms_cross_W']:.3g}",
+                 f"{a['max_cross_over_claimed']:.3g}", f"{a['rms_disturbance_W']:.3g}",
+                 f"{a['rms_residual_W']:.3g}") for key, ended, a in after])
+    L += ["", f"The start (first {LYAPUNOV_START_S * 1e3:g} ms, logged every control period):", ""]
+    nan = float("nan")
+    start = [(key, v["start_every_period"]) for key, v in lyapunov.items()]
+    L += table(("run", "L(0) [J]", "L(end) [J]", "L' > 0 [% of t]", "max L' [W]", "rms -s^T K_D s [W]",
+                "rms cross [W]", "rms residual [W]"),
+               [(key, f"{a['L_start_J']:.6g}", f"{a['L_end_J']:.6g}", f"{100 * a['fraction_L_dot_positive']:.2f}",
+                 f"{a['max_L_dot_W']:.3g}", f"{a.get('rms_claimed_W', nan):.3g}",
+                 f"{a.get('rms_cross_W', nan):.3g}", f"{a.get('rms_residual_W', nan):.3g}")
+                for key, a in start])
+    return L
+
+
+def _md_gainsets(rep: dict[str, Any]) -> list[str]:
+    """Returns the section of the gain sets for practical rates (lumped plant)."""
+    from analysis import gain_design as gd
+
+    L: list[str] = []
+    force_n = ParamSet().reference.constant_force_n  # the gain sets keep the reference
+    L += ["", (f"## Gain sets for practical rates (lumped, {gd.EVAL_COMPENSATION} compensation, "
+          f"{force_n:g} N, torso (101))"), "",
+          ("| set | controller | rate [Hz] | radius | radius, 1-period delay | min rate [Hz] | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | "
+          f"abs(torque) <= {gd.MAX_TORQUE_TARGET_NM:g} from [s] | whole-run max abs(torque) [N m] | sigmoid (102) whole-run [N m] | targets |"),
+          "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for g in rep["gainsets"]:
+        L.append(f"| {g['name']} | {g['controller']} | {g['control_rate_hz']:g} | {g['spectral_radius']:.4f} | "
+                 f"{g['spectral_radius_with_delay']:.4f} | "
+                 f"{g['minimum_stable_rate_hz']:.4g} | {g['max_force_error_after_5s_N']:.3f} | "
+                 f"{g['max_abs_torque_after_5s_Nm']:.3f} | {g['torque_within_target_from_s']:.4g} | "
+                 f"{g['max_abs_torque_whole_run_Nm']:.4g} | {g.get('sigmoid_max_abs_torque_whole_run_Nm', float('nan')):.4g} | "
+                 f"{'met' if g['meets_all'] else 'NOT met'} |")
+    for lim in rep.get("paper_structure_limit", []):
+        if lim.get("candidates"):
+            L.append(f"\nPaper structure at {lim['rate_hz']:g} Hz: largest K_Dp Lambda_p with radius <= {RADIUS_TARGET:g} "
+                     f"{lim['max_kdp_lambda_p']:.3g} (about {lim['needed_kdp_lambda_p_approx']:.3g} needed); best "
+                     f"predicted error {lim['best_predicted_error_N']:.3g} N.")
+    return L
+
+
+def _md_mujoco(rows: list[dict[str, Any]]) -> list[str]:
+    """Returns the section of the gain sets on the MuJoCo plant."""
+    from analysis import gain_design as gd, gain_design_mujoco as gdm
+
+    L: list[str] = []
+    force_n = ParamSet().reference.constant_force_n
+    L += ["", (f"## Gain sets on the MuJoCo plant ({gd.EVAL_COMPENSATION} compensation, {force_n:g} N, "
+          f"{gd.EVAL_DURATION_S:g} s, {gdm.MUJOCO_SUBSTEPS} physics steps per period)"), "",
+          "| set | effects | ended | max error t>=5 s [N] | max abs(torque) t>=5 s [N m] | targets |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        e, q = r["max_force_error_after_5s_N"], r["max_abs_torque_after_5s_Nm"]
+        L.append(f"| {r['gainset']} | {r['case']} | {r['ended']} | {e if e is None else f'{e:.4g}'} | "
+                 f"{q if q is None else f'{q:.4g}'} | "
+                 f"{'met' if r['meets_error'] and r['meets_torque_after_5s'] else 'NOT met'} |")
+    return L
+
+
+def _md_adaptive_safety(a: dict[str, Any]) -> list[str]:
+    """Returns the section of the adaptive law's projection and initial estimates."""
+    L: list[str] = []
+    L += ["", "## Adaptive law: projection of a_hat_4 and initial estimates", "",
+          f"Sampled-stability floor of a_hat_4 at the Table 1 rate: {a['a4_stability_floor_ns_per_m']:.4g} N s/m.", ""]
+    L += table(("compensation", "projection", "floor [N s/m]", "ended", "simulated [s]",
+                "a_hat_4 drift [(N s/m)/s]", "min a_hat_4", "max error [N]"),
+               [(r["compensation"], r["projection"], f"{r['a4_min_ns_per_m']:g}", r["ended"],
+                 f"{r['simulated_s']:.4g}", f"{r['drift_rate_per_s']:.3g}", f"{r['a_hat_4_min']:.4g}",
+                 r["max_force_error_N"] if r["max_force_error_N"] is None else round(r["max_force_error_N"], 3))
+                for r in a["projection_floor_1"] + a["projection_floor_1.25x_stability"]])
+    L += [""] + table(("a_hat(0)/a", "ended", "max error [N]", "rms error [N]", "a_hat_4 drift [(N s/m)/s]"),
+                      [(f"{r['initial_estimate_ratio']:g}", r["ended"], f"{r['max_force_error_N']:.3f}",
+                        f"{r['rms_force_error_N']:.3f}", f"{r['drift_rate_per_s']:.3g}")
+                       for r in a["initial_estimate_sweep"]])
+    return L
