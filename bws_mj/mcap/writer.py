@@ -86,6 +86,7 @@ FLUSH_INTERVAL_S = 1.0
 #: Default rate [Hz] of the body transforms and tendon lines of the 3D scene (``--viz-rate``).
 VIZ_RATE_HZ = 60.0
 
+
 class RunLogger(McapStream):
     """Returns a context manager that streams one run into an MCAP file.
 
