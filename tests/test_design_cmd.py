@@ -11,7 +11,6 @@ from analysis import drive_design as dd, loop_margins as lm
 from bws_mj.params import ParamSet, load_params
 from tests.cli_inprocess import bws
 
-
 BASE = ("design", "--controller", "lqg")
 
 
