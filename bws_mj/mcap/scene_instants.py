@@ -12,16 +12,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import orjson
 
 from bws_mj.mcap.encoding import float_tokens, hole, json_template
 from bws_mj.mcap.scene_entities import frame_transform, pick
-
-if TYPE_CHECKING:
-    from bws_mj.mcap.scene3d import DeviceScene
 
 #: The drawn tendons at one wrapping: ((tendon, wrap points), ...).
 Layout = tuple[tuple[int, int], ...]
@@ -43,7 +40,7 @@ class _Posed:
 class InstantsEncoder:
     """Returns the messages of instants of ``scene`` (:meth:`instants`), from templates."""
 
-    def __init__(self, scene: DeviceScene):
+    def __init__(self, scene: Any):  # a bws_mj.mcap.scene3d.DeviceScene (which imports this)
         self.scene = scene
         self._templates: dict[Any, tuple[bytes, Any]] = {}
         #: (wrap addresses, wrap counts) -> (the drawn tendons' layout, their points' rows)
