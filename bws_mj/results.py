@@ -15,6 +15,7 @@ from bws_mj.errors import BwsError
 from bws_mj.loop import RunResult
 from bws_mj.mcap.provenance import reproducible
 from bws_mj.rundir import OUTPUT_MARKERS
+from bws_mj.runspec import RunSpecError
 
 
 def _clean(x: Any) -> Any:
@@ -190,6 +191,9 @@ def save_run(result: RunResult, out: Path, *, csv: StreamedCsv | None = None) ->
     metrics = reproducible(result.metrics)  # no wall times under SOURCE_DATE_EPOCH
     metrics["parameters"] = result.params.to_dict()
     metrics["plant_options"] = result.options
+    spec = _spec_dict(result)
+    if spec is not None:  # the description the run reruns from (bws simulate --spec)
+        metrics["spec"] = spec
     paths = {"metrics": out / "metrics.json", "timeseries": out / "timeseries.csv"}
     # The CSV first, metrics.json last: a metrics.json is only there beside a whole CSV.
     if csv is None:
@@ -205,6 +209,17 @@ def save_run(result: RunResult, out: Path, *, csv: StreamedCsv | None = None) ->
     csv.finish(result.columns)
     write_json(paths["metrics"], metrics)
     return paths
+
+
+def _spec_dict(result: RunResult) -> dict[str, Any] | None:
+    """Returns the JSON of the run's description; None where it has none (no spec, or an
+    object for its controller or plant)."""
+    if result.spec is None:
+        return None
+    try:
+        return result.spec.to_dict()
+    except RunSpecError:
+        return None
 
 
 def read_timeseries(path: Path) -> dict[str, np.ndarray]:

@@ -22,36 +22,31 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import BwsError
+from bws_mj.estimate import check_output
 from bws_mj.interrupts import stop_on_signals
-from bws_mj.loop import Plant, RunResult, simulate
-from bws_mj.params import ParamSet
-from bws_mj.results import save_run
-from bws_mj.scenarios import Scenario
-from controllers.base import Controller
+from bws_mj.loop import RunResult, simulate
+from bws_mj.loop.verdict import failed_verdict
+from bws_mj.mcap.provenance import recorded_argv, reproducible, source_date_epoch
+from bws_mj.results import StreamedCsv, save_run, write_json
+from bws_mj.rundir import DiskFullError, RunDir, disk_full_errno, new_run_id
+from bws_mj.runspec import RunSpec, RunSpecError
 
 
 def run_and_save(
-    params: ParamSet,
-    scenario: Scenario,
-    controller: str | Controller,
+    spec: RunSpec,
     *,
-    plant: str | Plant = "lumped",
-    control_rate_hz: float | None = None,
-    log_rate_hz: float = 1000.0,
     out: Path,
-    mcap: bool = True,
-    plant_options: dict[str, Any] | None = None,
-    seed: int = 0,
     argv: Sequence[str] | None = None,
     progress: bool | None = None,
     after_run: Callable[[RunResult, Any], None] | None = None,
-    viz_rate_hz: float | None = None,
     hold_rows: bool = False,
     overwrite: bool = False,
     keep_data: bool | None = None,
 ) -> RunResult:
-    """Runs the scenario and writes DIR/metrics.json, DIR/timeseries.csv, DIR/run.mcap and
-    DIR/manifest.json, the directory whole (:class:`bws_mj.rundir.RunDir`).
+    """Runs the run ``spec`` describes and writes DIR/metrics.json, DIR/timeseries.csv,
+    DIR/run.mcap (where ``spec.mcap``) and DIR/manifest.json, the directory whole
+    (:class:`bws_mj.rundir.RunDir`); metrics.json and run.mcap record the description
+    (``spec`` and the ``bws.spec`` metadata), from which ``bws simulate --spec`` reruns it.
 
     The files go into a fresh temporary directory beside ``out``, renamed into place when
     the run ends: completed, interrupted or diverged (metrics.json says which), or failed:
@@ -64,10 +59,10 @@ def run_and_save(
     process writing the same ``out`` is refused (exit 2).
 
     The MCAP file is written while the run goes and carries the device in 3D at
-    ``viz_rate_hz`` (default ``bws_mj.mcap.VIZ_RATE_HZ``); ``after_run(result, logger)`` runs
-    before the logger closes, so that a caller (the renderer) can add its own messages (with
-    ``hold_rows``, the rows wait for them, so that the file stays in log-time order);
-    ``logger`` is None with ``mcap=False``.
+    ``spec.viz_rate_hz`` (None: ``bws_mj.mcap.VIZ_RATE_HZ``); ``after_run(result, logger)``
+    runs before the logger closes, so that a caller (the renderer) can add its own messages
+    (with ``hold_rows``, the rows wait for them, so that the file stays in log-time order);
+    ``logger`` is None without an MCAP file. ``argv`` is the command line recorded.
 
     The rows stream to disk as the run goes, chunk by chunk: timeseries.csv (as
     ``timeseries.csv.tmp`` until the run ends) and run.mcap. ``keep_data`` says whether the
@@ -77,53 +72,28 @@ def run_and_save(
     not fit the free disk of ``out`` or ``[limits] max_output_bytes`` is refused (exit 2),
     and a long one says what it will write and how long it takes.
     """
-    from bws_mj.mcap.provenance import recorded_argv, source_date_epoch
-    from bws_mj.results import StreamedCsv
-    from bws_mj.rundir import RunDir, new_run_id
-
     # Signals are only recorded from here to the end (bws_mj.interrupts): the run stops after
     # its chunk and its files are written whole, however many signals follow; one that lands
     # before the loop begins leaves a complete run directory of an "interrupted" run.
     with stop_on_signals(keep=True), RunDir(out, overwrite=overwrite) as rundir:
-        tmp = rundir.path
-        opts = seeded_plant_options(plant, plant_options, seed)
-        ctl_name = str(getattr(controller, "name", controller))
-        plant_name = str(getattr(plant, "name", plant))
-        epoch = source_date_epoch()
-        # Not --out (nor its name): a reproducible run's id, like its files, is the same
-        # wherever it is written.
-        run_id = new_run_id(json.dumps([recorded_argv(argv or []), ctl_name, plant_name,
-                                        scenario.reference, scenario.compensation,
-                                        scenario.duration_s, seed, epoch], default=str),
-                            deterministic=epoch is not None)
+        run_id = _run_id(spec, argv)
         began = [False]  # a row was handed on: the run has begun, its files are kept
         logger = None
         result: RunResult | None = None
-        csv = StreamedCsv(tmp / "timeseries.csv")
+        csv = StreamedCsv(rundir.path / "timeseries.csv")
         try:
-            if mcap:
-                from bws_mj.mcap import VIZ_RATE_HZ, RunLogger
-
-                logger = RunLogger(tmp / "run.mcap", params=params, scenario=scenario,
-                                   controller=controller, plant=plant, plant_options=opts,
-                                   argv=list(argv or []), scene=True,
-                                   viz_rate_hz=VIZ_RATE_HZ if viz_rate_hz is None else viz_rate_hz,
-                                   hold_rows=hold_rows, run_id=run_id)
+            logger = _logger(spec, rundir.path, argv, hold_rows, run_id)
 
             def before_run(plan: Any) -> None:  # refused (exit 2) before anything is written
-                from bws_mj.estimate import check_output
-
-                check_output(plan, params, Path(out), mcap=mcap, viz_rate_hz=viz_rate_hz,
-                             say=progress is not False)
+                check_output(plan, spec.params, Path(out), mcap=spec.mcap,
+                             viz_rate_hz=spec.viz_rate_hz, say=progress is not False)
 
             def on_data(columns: tuple[str, ...], rows: Any) -> None:
                 began[0] = True
                 csv.write(columns, rows)
 
             with logger if logger is not None else contextlib.nullcontext():
-                result = simulate(params, scenario, controller, plant=plant,
-                                  control_rate_hz=control_rate_hz, log_rate_hz=log_rate_hz,
-                                  plant_options=opts, progress=progress,
+                result = simulate(spec, progress=progress,
                                   on_rows=logger.on_rows if logger is not None else None,
                                   on_data=on_data, keep_data=keep_data, before_run=before_run)
                 began[0] = True
@@ -133,31 +103,64 @@ def run_and_save(
                 if logger is not None:
                     logger.finish(result)
                     logger.close()
-                save_run(result, tmp, csv=csv)
+                save_run(result, rundir.path, csv=csv)
         except BaseException as exc:
             csv.abandon()  # its .tmp is removed below: a CSV cut short never looks whole
             if not began[0] and isinstance(exc, BwsError):
                 rundir.discard()  # refused before the run began: nothing is written
                 raise
-            _save_failed(rundir, exc, run_id=run_id, result=result, logger=logger, params=params,
-                         scenario=scenario, controller=ctl_name, plant=plant_name, options=opts,
+            _save_failed(rundir, exc, run_id=run_id, result=result, logger=logger, spec=spec,
                          out=Path(out))
             raise
         rundir.commit(run_id=run_id, ended=str(result.metrics["ended"]))
     return result
 
 
+def _run_id(spec: RunSpec, argv: Sequence[str] | None) -> str:
+    """Returns the run's id: a hash of its command line and description under
+    SOURCE_DATE_EPOCH (not --out, nor its name: a reproducible run's id, like its files, is
+    the same wherever it is written), else a fresh one."""
+    epoch = source_date_epoch()
+    sc = spec.scenario
+    return new_run_id(json.dumps([recorded_argv(argv or []), spec.controller_name,
+                                  spec.plant_name, sc.reference, sc.compensation, sc.duration_s,
+                                  spec.seed, epoch], default=str),
+                      deterministic=epoch is not None)
+
+
+def _logger(spec: RunSpec, folder: Path, argv: Sequence[str] | None, hold_rows: bool,
+            run_id: str) -> Any:
+    """Returns the run's MCAP logger (None where the description writes no MCAP file)."""
+    if not spec.mcap:
+        return None
+    from bws_mj.mcap import VIZ_RATE_HZ, RunLogger
+
+    logger = RunLogger(folder / "run.mcap", params=spec.params, scenario=spec.scenario,
+                       controller=spec.controller, plant=spec.plant,
+                       plant_options=spec.run_plant_options(), argv=list(argv or []),
+                       scene=True,
+                       viz_rate_hz=VIZ_RATE_HZ if spec.viz_rate_hz is None else spec.viz_rate_hz,
+                       hold_rows=hold_rows, run_id=run_id)
+    text = spec_json(spec)
+    if text is not None:
+        logger.extra_metadata["bws.spec"] = {"json": text}
+    return logger
+
+
+def spec_json(spec: RunSpec) -> str | None:
+    """Returns the description's JSON, one line; None where it has none (an object for a
+    controller or plant)."""
+    try:
+        return spec.to_json(indent=None)
+    except RunSpecError:
+        return None
+
+
 def _save_failed(rundir: Any, exc: BaseException, *, run_id: str, result: RunResult | None,
-                 logger: Any, params: ParamSet, scenario: Scenario, controller: str, plant: str,
-                 options: dict[str, Any], out: Path) -> None:
+                 logger: Any, spec: RunSpec, out: Path) -> None:
     """Moves the directory of a run that raised into place, metrics.json saying how it ended;
     raises DiskFullError (exit 4) where a write found no room. Where even that cannot be
     written, the temporary directory stays as it is and the error says where."""
-    from bws_mj.loop.verdict import failed_verdict
-    from bws_mj.mcap.provenance import reproducible
-    from bws_mj.results import write_json
-    from bws_mj.rundir import DiskFullError, disk_full_errno
-
     full = disk_full_errno(exc)
     if full is not None:
         ended = "disk-full"
@@ -172,15 +175,21 @@ def _save_failed(rundir: Any, exc: BaseException, *, run_id: str, result: RunRes
     for part in tmp.glob("*.tmp"):  # a write cut short: never left to look whole
         part.unlink(missing_ok=True)
     csv = tmp / "timeseries.csv"
+    sc = spec.scenario
     if result is not None:
         metrics = dict(result.metrics)
     else:
-        metrics = {"controller": controller, "plant": plant, "reference": scenario.reference,
-                   "compensation": scenario.compensation, "duration_s": scenario.duration_s,
+        metrics = {"controller": spec.controller_name, "plant": spec.plant_name,
+                   "reference": sc.reference, "compensation": sc.compensation,
+                   "duration_s": sc.duration_s,
                    "simulated_s": logger.last_t_s if logger is not None else None,
                    "rows_logged": logger.rows_logged if logger is not None else None}
     metrics.update({"ended": ended, "stable": None, "message": message, "run_id": run_id,
-                    "parameters": params.to_dict(), "plant_options": options})
+                    "parameters": spec.params.to_dict(),
+                    "plant_options": spec.run_plant_options()})
+    text = spec_json(spec)
+    if text is not None:
+        metrics["spec"] = json.loads(text)
     metrics.update(failed_verdict(metrics, f"{ended}: {message}"))
     if not csv.exists():
         metrics["files_missing"] = ["timeseries.csv"]
@@ -200,16 +209,6 @@ def _save_failed(rundir: Any, exc: BaseException, *, run_id: str, result: RunRes
         exc.args = (f"{exc}; {kept}",)
 
 
-def seeded_plant_options(plant: str | Plant, plant_options: dict[str, Any] | None,
-                         seed: int) -> dict[str, Any]:
-    """Returns the plant's keyword options with ``seed`` (the seed of its random effects)
-    where the plant takes one (the MuJoCo plant), as every run of ``--seed N`` uses them."""
-    opts = dict(plant_options or {})
-    if plant == "mujoco":
-        opts.setdefault("seed", seed)
-    return opts
-
-
 def safe_name(name: str) -> str:
     """Returns ``name`` fit for a folder: each character but letters, digits, ``-_.`` -> ``_``."""
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
@@ -217,23 +216,18 @@ def safe_name(name: str) -> str:
 
 @dataclass
 class RunJob:
-    """Returns one run to make where it runs: its controller and plant are built there,
-    by ``make_controller()`` and ``make_plant()`` (picklable callables, or names), then it
-    is run as :meth:`RunStore.run` runs it; saved in ``out`` where given.
+    """Returns one run to make where it runs: ``spec``, its controller and plant built there
+    by ``make_controller()`` and ``make_plant()`` where given (picklable callables; None:
+    the spec's own), then run as :meth:`RunStore.run` runs it; saved in ``out`` where given.
 
     ``epoch`` is the client's :func:`bws_mj.mcap.provenance.source_date_epoch` (None: not
     reproducible), so a worker writes the same files as this process would."""
 
-    params: ParamSet
-    scenario: Scenario
-    make_controller: Callable[[], Any] | str
-    make_plant: Callable[[], Any] | str
-    control_rate_hz: float | None
-    log_rate_hz: float
+    spec: RunSpec
+    make_controller: Callable[[], Any] | str | None
+    make_plant: Callable[[], Any] | str | None
     out: Path | None
-    mcap: bool
     epoch: int | None
-    viz_rate_hz: float | None = None  # of the 3D scene in run.mcap (None: VIZ_RATE_HZ)
     keep_data: bool | None = None
 
     def weight(self) -> float:
@@ -243,12 +237,28 @@ class RunJob:
         from bws_mj.estimate import STUDY_RUN_WALL_S
 
         maker = getattr(self.make_plant, "func", self.make_plant)
+        if maker is None:
+            maker = self.spec.plant_name
         name = maker if isinstance(maker, str) else getattr(maker, "__name__", "")
         kind = ("mujoco" if "mujoco" in name.lower() else
                 "python" if "euler" in name.lower() else "lumped")
-        periods = float(self.scenario.duration_s) * float(self.control_rate_hz or 1000.0)
+        periods = float(self.spec.scenario.duration_s) * float(self.spec.control_rate_hz or 1000.0)
         start, per_period = STUDY_RUN_WALL_S[kind]
         return start + periods * per_period
+
+    def built_spec(self) -> RunSpec:
+        """Returns the description with the controller and plant built here."""
+        return _built(self.spec, self.make_controller, self.make_plant)
+
+
+def _built(spec: RunSpec, make_controller: Any, make_plant: Any) -> RunSpec:
+    changes: dict[str, Any] = {}
+    if make_controller is not None:
+        changes["controller"] = (make_controller if isinstance(make_controller, str)
+                                 else make_controller())
+    if make_plant is not None:
+        changes["plant"] = make_plant if isinstance(make_plant, str) else make_plant()
+    return spec.with_(**changes) if changes else spec
 
 
 @contextlib.contextmanager
@@ -281,17 +291,11 @@ def execute_job(job: RunJob) -> RunResult:
 
     name = job.out.name if job.out is not None else "(not saved)"
     with _epoch(job.epoch), running(name):
-        ctl = job.make_controller if isinstance(job.make_controller, str) else job.make_controller()
-        plant = job.make_plant if isinstance(job.make_plant, str) else job.make_plant()
+        spec = job.built_spec()
         if job.out is None:
-            return simulate(job.params, job.scenario, ctl, plant=plant,
-                            control_rate_hz=job.control_rate_hz, log_rate_hz=job.log_rate_hz,
-                            progress=False,
+            return simulate(spec, progress=False,
                             keep_data=True if job.keep_data is None else job.keep_data)
-        return run_and_save(job.params, job.scenario, ctl, plant=plant,
-                            control_rate_hz=job.control_rate_hz, log_rate_hz=job.log_rate_hz,
-                            out=job.out, mcap=job.mcap, progress=False, keep_data=job.keep_data,
-                            viz_rate_hz=job.viz_rate_hz)
+        return run_and_save(spec, out=job.out, progress=False, keep_data=job.keep_data)
 
 
 class Done:
@@ -347,58 +351,38 @@ class RunStore:
         #: How many runs the store has saved.
         self.count = 0
 
-    def run(
-        self,
-        params: ParamSet,
-        scenario: Scenario,
-        controller: str | Controller,
-        *,
-        plant: str | Plant = "lumped",
-        control_rate_hz: float | None = None,
-        log_rate_hz: float = 1000.0,
-        name: str | None = None,
-        progress: bool | None = False,
-    ) -> RunResult:
-        """Returns the run; saved as the store's next run where it has a root and a ``name``.
+    def _saved(self, spec: RunSpec) -> RunSpec:
+        """Returns the description with the store's outputs (its MCAP file, scene rate)."""
+        return spec.with_(mcap=self.mcap, viz_rate_hz=self.viz_rate_hz)
+
+    def run(self, spec: RunSpec, *, name: str | None = None,
+            progress: bool | None = False) -> RunResult:
+        """Returns the run of ``spec``; saved as the store's next run where it has a root and
+        a ``name``.
 
         A run that a signal interrupted ends the study (KeyboardInterrupt, after its files
         are saved): no study result is computed from a cut-off run."""
         if self.root is None or name is None:
-            result = simulate(params, scenario, controller, plant=plant,
-                              control_rate_hz=control_rate_hz, log_rate_hz=log_rate_hz,
-                              progress=progress,
+            result = simulate(spec, progress=progress,
                               keep_data=True if self.keep_data is None else self.keep_data)
         else:
             self.count += 1
             out = self.root / f"{self.count:03d}_{safe_name(name)}"
-            result = run_and_save(params, scenario, controller, plant=plant,
-                                  control_rate_hz=control_rate_hz, log_rate_hz=log_rate_hz,
-                                  out=out, mcap=self.mcap, progress=progress,
-                                  keep_data=self.keep_data,
-                                  viz_rate_hz=self.viz_rate_hz)
+            result = run_and_save(self._saved(spec), out=out, progress=progress,
+                                  keep_data=self.keep_data)
         return interrupted_check(result)
 
-    def submit(
-        self,
-        params: ParamSet,
-        scenario: Scenario,
-        make_controller: Callable[[], Any] | str,
-        *,
-        make_plant: Callable[[], Any] | str = "lumped",
-        control_rate_hz: float | None = None,
-        log_rate_hz: float = 1000.0,
-        name: str | None = None,
-    ) -> Any:
-        """Returns the handle of a run (``.result()``: the :class:`RunResult`, as
-        :meth:`run` returns it); numbered now, as :meth:`run` numbers it.
+    def submit(self, spec: RunSpec, *, make_controller: Callable[[], Any] | str | None = None,
+               make_plant: Callable[[], Any] | str | None = None,
+               name: str | None = None) -> Any:
+        """Returns the handle of the run of ``spec`` (``.result()``: the :class:`RunResult`,
+        as :meth:`run` returns it); numbered now, as :meth:`run` numbers it.
 
-        Without an executor the run is made at once (controller and plant built here);
-        with one, ``make_controller()`` and ``make_plant()`` are called where it runs."""
+        ``make_controller()`` and ``make_plant()`` (where given) build the controller and the
+        plant in place of the spec's: here without an executor (the run is made at once),
+        where it runs with one."""
         if self.executor is None:
-            ctl = make_controller if isinstance(make_controller, str) else make_controller()
-            plant = make_plant if isinstance(make_plant, str) else make_plant()
-            return Done(self.run, params, scenario, ctl, plant=plant,
-                        control_rate_hz=control_rate_hz, log_rate_hz=log_rate_hz, name=name)
+            return Done(self.run, _built(spec, make_controller, make_plant), name=name)
         from bws_mj.mcap.provenance import source_date_epoch
 
         out = None
@@ -406,9 +390,8 @@ class RunStore:
             self.count += 1
             # absolute: a worker of another process (or host) writes the same folder
             out = (self.root / f"{self.count:03d}_{safe_name(name)}").absolute()
-        job = RunJob(params, scenario, make_controller, make_plant, control_rate_hz,
-                     log_rate_hz, out, self.mcap, source_date_epoch(),
-                     viz_rate_hz=self.viz_rate_hz, keep_data=self.keep_data)
+        job = RunJob(self._saved(spec), make_controller, make_plant, out, source_date_epoch(),
+                     keep_data=self.keep_data)
         return _Checked(self.executor.submit(execute_job, job))
 
     def call(self, fn: Callable[..., Any], *args: Any, weight: float | None = None,

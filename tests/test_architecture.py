@@ -22,6 +22,7 @@ LAYERS = {
     "bws_mj.progress": (0, "base"),  # progress lines of long commands
     "bws_mj.runlabel": (0, "base"),  # the name of the run in progress (for its messages)
     "bws_mj.scenarios": (1, "scenarios"),
+    "bws_mj.runspec": (2, "runspec"),  # the one description of a run (RunSpec)
     "bws_mj.plants": (2, "plants"),
     "controllers": (2, "controllers"),
     "bws_mj.loop": (3, "loop"),

@@ -16,6 +16,7 @@ from typing import Any
 
 from bws_mj.errors import ParameterError, ScenarioError
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import ALL_REFERENCES, COMPENSATIONS, Scenario
 from controllers import ALL_CONTROLLERS
 
@@ -182,6 +183,21 @@ def scenario_from_args(args: argparse.Namespace, *,
     )
     args.control_rate = args.run_design.control_rate_hz
     return params, scenario
+
+
+def spec_from_args(args: argparse.Namespace, *, mcap: bool = True,
+                   overrides: dict[str, dict[str, Any]] | None = None) -> RunSpec:
+    """Returns the run description the scenario options name (errors exit 2): the
+    parameters and scenario of :func:`scenario_from_args` (the gains' design checked, the
+    control rate resolved and why recorded in its notes), the plant and its effect options,
+    the rates, the seed; ``mcap`` whether the run writes run.mcap."""
+    params, scenario = scenario_from_args(args, overrides=overrides)
+    return RunSpec(params=params, scenario=scenario, controller=args.controller,
+                   plant=args.plant, plant_options=plant_options_from_args(args),
+                   control_rate_hz=args.control_rate, log_rate_hz=args.log_rate,
+                   viz_rate_hz=getattr(args, "viz_rate", None), seed=args.seed, mcap=mcap,
+                   params_source=None if args.params is None else str(args.params),
+                   notes=args.run_design.metrics())
 
 
 def plant_options_from_args(args: argparse.Namespace) -> dict:

@@ -1,46 +1,59 @@
 """bws simulate: one closed-loop run; writes DIR/metrics.json, DIR/timeseries.csv, DIR/run.mcap
 and DIR/manifest.json (the directory whole: see bws_mj.rundir). Exit 0 where the run's verdict
 is ok or degraded, 3 where it failed or diverged (the reasons in one line on stderr; see
-docs/guide/verdicts.md)."""
+docs/guide/verdicts.md).
+
+`--spec FILE` reruns a run from its description (the JSON of a RunSpec, or a run's
+metrics.json, which records it): bit-identical to the run that wrote it."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from bws_mj.commands.common import (
-    add_output_args,
-    add_scenario_args,
-    out_path,
-    plant_options_from_args,
-    scenario_from_args,
-)
+from pathlib import Path
+
+from bws_mj.commands.common import add_output_args, add_scenario_args, out_path, spec_from_args
+from bws_mj.errors import ScenarioError
+from bws_mj.loop.verdict import verdict_line
+from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec, load_spec
+
+#: The options that describe the run (a --spec describes it whole): (dest, default, flag).
+_DESCRIBING: list[tuple[str, object, str]] = []
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("simulate", help="run one closed-loop scenario", description=__doc__)
+    before = len(p._actions)
     add_scenario_args(p)
-    p.add_argument("--out", type=out_path, required=True, metavar="DIR", help="output directory")
     p.add_argument("--no-mcap", action="store_true", help="do not write DIR/run.mcap")
+    _DESCRIBING[:] = [(a.dest, a.default, a.option_strings[0]) for a in p._actions[before:]]
+    p.add_argument("--spec", type=Path, default=None, metavar="FILE",
+                   help="rerun the run this description holds (a RunSpec's JSON, or a run's "
+                        "metrics.json), bit-identical; the options that describe a run cannot "
+                        "be given with it (docs/guide/run_spec.md)")
+    p.add_argument("--out", type=out_path, required=True, metavar="DIR", help="output directory")
     add_output_args(p)
     p.set_defaults(run=run)
 
 
+def spec_of(args: argparse.Namespace) -> RunSpec:
+    """Returns the run's description: --spec's, or the one the options name (exit 2)."""
+    if args.spec is None:
+        return spec_from_args(args, mcap=not args.no_mcap)
+    given = [flag for dest, default, flag in _DESCRIBING if getattr(args, dest, default) != default]
+    if given:
+        raise ScenarioError(
+            f"--spec {str(args.spec)!r} describes the run whole; {', '.join(given)} would "
+            "change it; valid: --spec alone (with --out), or the options without --spec")
+    return load_spec(args.spec)
+
+
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.loop.verdict import verdict_line
-    from bws_mj.runner import run_and_save
-
-    params, scenario = scenario_from_args(args)
-    design = args.run_design
-
-    def _record_design(res, logger) -> None:  # before the files are written: MCAP and JSON
-        res.metrics.update(design.metrics())
-
+    spec = spec_of(args)
     result = run_and_save(
-        params, scenario, args.controller, plant=args.plant, control_rate_hz=args.control_rate,
-        log_rate_hz=args.log_rate, out=args.out, mcap=not args.no_mcap,
-        plant_options=plant_options_from_args(args), seed=args.seed, argv=args.argv,
-        after_run=_record_design, viz_rate_hz=args.viz_rate, overwrite=args.overwrite,
+        spec, out=args.out, argv=args.argv, overwrite=args.overwrite,
         keep_data=False,  # the rows go to the files only: flat memory however long the run
     )
     m = result.metrics
@@ -60,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"bws simulate: --log-rate {m['log_rate_requested_hz']:g} Hz is not the control rate "
               f"{m['control_rate_hz']:g} Hz divided by a whole number: rows every {every} periods, "
               f"{m['log_rate_hz']:.6g} Hz (recorded as log_rate_hz)", file=sys.stderr)
-    if design.design_overridden:
-        print(f"bws simulate: --force: {args.controller} on gains not designed for it "
+    if m.get("design_overridden"):
+        print(f"bws simulate: --force: {spec.controller_name} on gains not designed for it "
               f"(design_overridden: true in the metrics)", file=sys.stderr)
     if m["verdict"] != "ok":  # the reasons, in one line
         print(f"bws simulate: {verdict_line(m)}", file=sys.stderr)

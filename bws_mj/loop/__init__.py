@@ -10,6 +10,7 @@ from bws_mj.loop.simulate import (
     Plant,
     RunPlan,
     RunResult,
+    RunSpec,
     default_rate_hz,
     initial_state,
     simulate,
@@ -17,6 +18,6 @@ from bws_mj.loop.simulate import (
 
 __all__ = [
     "AHAT_COLUMNS", "BASE_COLUMNS", "DEFAULT_LOG_RATE_HZ", "DIVERGE_ANGLE_RAD", "DIVERGE_FORCE_N",
-    "LOG_COLUMNS", "MIN_FORCE_AFTER_S", "N_COLS", "Plant", "RunPlan", "RunResult", "default_rate_hz",
-    "initial_state", "simulate",
+    "LOG_COLUMNS", "MIN_FORCE_AFTER_S", "N_COLS", "Plant", "RunPlan", "RunResult", "RunSpec",
+    "default_rate_hz", "initial_state", "simulate",
 ]

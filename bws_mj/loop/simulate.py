@@ -11,10 +11,8 @@ then.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,7 +20,8 @@ import numpy as np
 
 from bws_mj import runlabel
 from bws_mj.errors import ScenarioError
-from bws_mj.interrupts import StopRequest, signals_held, stop_on_signals
+from bws_mj.interrupts import StopRequest, stop_on_signals
+from bws_mj.loop.chunks import Progress, RowWriter
 from bws_mj.loop.drivers import run_compiled_chunk, run_python_chunk
 from bws_mj.loop.period import (
     A_CFG_EST,
@@ -42,65 +41,16 @@ from bws_mj.loop.verdict import judge, verdict_accumulator
 from bws_mj.params import ParamSet
 from bws_mj.plants import PLANTS, lumped, make_plant, plant_log_signals
 from bws_mj.plants.base import Plant, StepKernels
-from bws_mj.progress import PROGRESS_LINE_S, TimeLeft, left_text
+from bws_mj.runspec import DEFAULT_LOG_RATE_HZ, RunSpec
 from bws_mj.scenarios import Scenario, compensation_text, torso
 from bws_mj.signals import AHAT_COLUMNS, BASE_COLUMNS, LOG_COLUMNS, log_columns, row_columns
 from controllers import Controller, make_controller
 
 __all__ = ["AHAT_COLUMNS", "BASE_COLUMNS", "DEFAULT_LOG_RATE_HZ", "LOG_COLUMNS", "Plant",
-           "RunPlan", "RunResult", "initial_state", "simulate"]
+           "RunPlan", "RunResult", "RunSpec", "initial_state", "simulate"]
 
-DEFAULT_LOG_RATE_HZ = 1000.0
 #: Simulated time of one chunk [s]: progress and streamed rows come once per chunk.
 CHUNK_S = 0.25
-
-
-class _RowWriter:
-    """Hands each chunk's rows to ``on_rows`` in a writer thread, in order, one at a time.
-
-    The next chunk is computed meanwhile (the compiled loops and mj_step release the GIL),
-    so logging costs little wall time on a second core. ``submit`` waits for the previous
-    batch first; ``close`` hands over any rows an interrupt kept from being handed over and
-    waits for the last batch, even through an interrupt, so that every row the run keeps is
-    written before the run returns (the MCAP then holds every row of the CSV).
-    """
-
-    def __init__(self, on_rows: Callable[[np.ndarray], None]):
-        from concurrent.futures import ThreadPoolExecutor
-
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bws-log")
-        self._on_rows = on_rows
-        self._pending: Future[None] | None = None
-        #: Rows log[:handed] have been handed to the writer thread.
-        self.handed = 0
-
-    def submit(self, log: np.ndarray, row0: int, start: int, stop: int) -> None:
-        """Hands the run's rows start:stop over (``log[0]`` holds the run's row ``row0``),
-        after the previous batch is written."""
-        self._wait()
-        with signals_held():  # handed over and counted together: never lost, never twice
-            self._pending = self._pool.submit(self._on_rows, log[start - row0 : stop - row0])
-            self.handed = stop
-
-    def _wait(self) -> None:
-        if self._pending is not None:
-            fut, self._pending = self._pending, None
-            fut.result()
-
-    def close(self, log: np.ndarray, row0: int, upto: int) -> None:
-        """Hands over the run's rows handed:upto (in ``log`` from row ``row0``) if an
-        interrupt kept them back, and waits for all."""
-        try:
-            while True:
-                try:
-                    if self.handed < upto:
-                        self.submit(log, row0, self.handed, upto)
-                    self._wait()
-                    break
-                except KeyboardInterrupt:  # the batch is still written; the run ends anyway
-                    continue
-        finally:
-            self._pool.shutdown(wait=True)
 
 
 @dataclass(frozen=True)
@@ -136,6 +86,10 @@ class RunResult:
     #: False where the rows were only streamed out (``simulate(keep_data=False)``): ``data``
     #: then holds none of them, and the files the rows went to hold them.
     data_kept: bool = True
+    #: The description the run was made from (its JSON: ``spec.to_json()``).
+    spec: RunSpec | None = None
+    #: The controller object that ran (its state after the run: a supervisor's lock time).
+    controller_obj: Any = None
 
     def __post_init__(self) -> None:
         if self.n_rows < 0:
@@ -190,28 +144,24 @@ def _driver(plant: Any, ctrl: Controller) -> Callable[..., int]:
 
 
 def simulate(
-    params: ParamSet,
-    scenario: Scenario,
-    controller: str | Controller,
+    spec: RunSpec,
     *,
-    plant: str | Plant = "lumped",
-    control_rate_hz: float | None = None,
-    log_rate_hz: float = DEFAULT_LOG_RATE_HZ,
     progress: bool | None = None,
     on_rows: Callable[[np.ndarray], None] | None = None,
-    plant_options: dict[str, Any] | None = None,
     on_data: Callable[[tuple[str, ...], np.ndarray], None] | None = None,
     keep_data: bool | None = True,
     before_run: Callable[[RunPlan], None] | None = None,
 ) -> RunResult:
-    """Returns the run of ``controller`` on ``plant`` for ``scenario``.
+    """Returns the run that ``spec`` describes (:class:`bws_mj.runspec.RunSpec`: its
+    controller on its plant for its scenario; ``RunSpec.of(params, scenario, controller,
+    plant=...)`` makes one).
 
-    ``control_rate_hz`` None takes the project's stable default for the gains. The log
+    ``spec.control_rate_hz`` None takes the project's stable default for the gains. The log
     holds a row every 1/log_rate_hz (at most one per control period); its columns are
     ``log_columns(adaptive, plant.log_signals)`` (bws_mj.signals: the plant's own state
     only where the plant reports one). ``on_rows`` gets each chunk's new rows as they are
-    computed (for streaming writers), in the columns ``row_columns(plant.log_signals)``. A run that
-    diverges or is interrupted (SIGINT, SIGTERM) returns what it computed up to then,
+    computed (for streaming writers), in the columns ``row_columns(plant.log_signals)``. A run
+    that diverges or is interrupted (SIGINT, SIGTERM) returns what it computed up to then,
     with ``metrics["ended"]`` saying how it ended. Signals never raise inside the run
     (:func:`bws_mj.interrupts.stop_on_signals`): the run stops after its chunk.
 
@@ -223,61 +173,63 @@ def simulate(
     many were logged, ``data_kept`` is False); None keeps them where they fit ``[limits]
     max_log_bytes``, which bounds only a log that is kept (True: refused beyond it).
     ``before_run(plan)`` is called with the run's :class:`RunPlan` before the plant is
-    built and the first period runs (it may refuse the run by raising).
+    built and the first period runs (it may refuse the run by raising). These hooks are
+    what this process does with the run, not part of its description.
     """
+    if not isinstance(spec, RunSpec):
+        raise TypeError(f"simulate takes a RunSpec (RunSpec.of(params, scenario, controller, "
+                        f"plant=...)), got {type(spec).__name__}")
     with stop_on_signals() as stop:
-        return _simulate(params, scenario, controller, plant=plant, control_rate_hz=control_rate_hz,
-                         log_rate_hz=log_rate_hz, progress=progress, on_rows=on_rows,
-                         plant_options=plant_options, stop=stop, on_data=on_data,
-                         keep_data=keep_data, before_run=before_run)
+        return _simulate(spec, _Hooks(progress, on_rows, on_data, keep_data, before_run), stop)
 
 
-def _check_log_size(params: ParamSet, scenario: Scenario, n_rows: int, width: int,
-                    log_rate_used_hz: float) -> None:
-    """Refuses a time series of n_rows x width floats over limits.max_log_bytes."""
-    log_bytes = float(n_rows) * width * 8
-    if log_bytes > params.limits.max_log_bytes:
-        raise ScenarioError(
-            f"the time series of {scenario.duration_s:g} s logged at {log_rate_used_hz:g} Hz would "
-            f"take {log_bytes / 1e9:.3g} GB of memory, over limits.max_log_bytes = "
-            f"{params.limits.max_log_bytes / 1e9:.3g} GB; valid: a shorter --duration, a lower "
-            f"--log-rate (at most {params.limits.max_log_bytes / (width * 8 * scenario.duration_s):.3g} Hz "
-            "here), or a higher [limits] max_log_bytes"
-        )
+@dataclass
+class _Hooks:
+    """What the calling process does with the run (simulate's keyword arguments)."""
+
+    progress: bool | None
+    on_rows: Callable[[np.ndarray], None] | None
+    on_data: Callable[[tuple[str, ...], np.ndarray], None] | None
+    keep_data: bool | None
+    before_run: Callable[[RunPlan], None] | None
 
 
-def _limits_torque(plant: str | Plant, plant_options: dict[str, Any] | None,
-                   ctrl: Controller) -> bool:
-    """Returns whether the run limits the servo torque: the plant's torque-limit effect, or a
-    controller that bounds its own torque (``torque_limit_nm`` > 0)."""
-    opts = plant_options if isinstance(plant, str) else getattr(plant, "options", None)
-    if bool((opts or {}).get("torque_limit", False)):
-        return True
-    return float(getattr(ctrl, "torque_limit_nm", 0.0) or 0.0) > 0.0
+@dataclass
+class _Frame:
+    """What a run's description fixes before its first period: periods, rows, columns."""
+
+    control_rate_hz: float
+    dt: float
+    n_steps: int
+    log_every: int
+    log_rate_used_hz: float
+    n_rows: int
+    plant_cols: tuple[str, ...]
+    width: int
+    keep_data: bool
+
+    def set_plant_cols(self, cols: tuple[str, ...], spec: RunSpec) -> None:
+        """Takes the columns the plant made says it logs (the plant has the say)."""
+        if cols != self.plant_cols:
+            self.plant_cols = cols
+            self.width = N_STATE_COLS if cols else N_COLS
+            if self.keep_data:
+                _check_log_size(spec.params, spec.scenario, self.n_rows, self.width,
+                                self.log_rate_used_hz)
 
 
-def _simulate(
-    params: ParamSet,
-    scenario: Scenario,
-    controller: str | Controller,
-    *,
-    plant: str | Plant,
-    control_rate_hz: float | None,
-    log_rate_hz: float,
-    progress: bool | None,
-    on_rows: Callable[[np.ndarray], None] | None,
-    plant_options: dict[str, Any] | None,
-    stop: StopRequest,
-    on_data: Callable[[tuple[str, ...], np.ndarray], None] | None = None,
-    keep_data: bool | None = True,
-    before_run: Callable[[RunPlan], None] | None = None,
-) -> RunResult:
-    ctrl_name = controller if isinstance(controller, str) else controller.name
+def _frame(spec: RunSpec, keep_data: bool | None) -> _Frame:
+    """Returns the run's frame, its rates checked (ScenarioError, exit 2)."""
+    params, scenario = spec.params, spec.scenario
+    control_rate_hz = spec.control_rate_hz
     if control_rate_hz is None:
-        control_rate_hz = default_rate_hz(params, ctrl_name)
-    if not (isinstance(control_rate_hz, (int, float)) and math.isfinite(control_rate_hz) and control_rate_hz > 0):
-        raise ScenarioError(f"control rate must be a finite number of Hz > 0, got {control_rate_hz!r}")
+        control_rate_hz = default_rate_hz(params, spec.controller_name)
+    if not (isinstance(control_rate_hz, (int, float)) and math.isfinite(control_rate_hz)
+            and control_rate_hz > 0):
+        raise ScenarioError(
+            f"control rate must be a finite number of Hz > 0, got {control_rate_hz!r}")
     params.limits.check_control_rate(control_rate_hz, "control rate")
+    log_rate_hz = spec.log_rate_hz
     if not (math.isfinite(log_rate_hz) and log_rate_hz > 0):
         raise ScenarioError(f"log rate must be a finite number of Hz > 0, got {log_rate_hz!r}")
     dt = 1.0 / control_rate_hz
@@ -291,8 +243,10 @@ def _simulate(
     log_every = max(1, round(control_rate_hz / log_rate_hz))
     log_rate_used_hz = control_rate_hz / log_every
     n_rows = (n_steps - 1) // log_every + 1
+    plant = spec.plant
     try:  # which columns the plant adds (a bad plant or option is refused where it is made)
-        plant_cols = plant_log_signals(plant, plant_options) if not isinstance(plant, str) or plant in PLANTS else ()
+        plant_cols = (plant_log_signals(plant, spec.run_plant_options())
+                      if not isinstance(plant, str) or plant in PLANTS else ())
     except ScenarioError:
         plant_cols = ()
     width = N_STATE_COLS if plant_cols else N_COLS
@@ -300,109 +254,105 @@ def _simulate(
         keep_data = float(n_rows) * N_STATE_COLS * 8 <= params.limits.max_log_bytes
     if keep_data:
         _check_log_size(params, scenario, n_rows, width, log_rate_used_hz)
-    sig = new_signals()
-    win0, win1 = scenario.evaluation_window(params)
-    sv = scenario.vector(params)
+    return _Frame(float(control_rate_hz), dt, n_steps, log_every, log_rate_used_hz, n_rows,
+                  plant_cols, width, bool(keep_data))
 
-    ctrl = controller if isinstance(controller, Controller) else make_controller(controller, params, dt)
-    ctrl.reset()
-    acc = verdict_accumulator(params, ctrl)
-    plant_name = plant if isinstance(plant, str) else plant.name
-    if before_run is not None:
-        subs = (plant_options or {}).get("substeps") if plant_name == "mujoco" else None
-        before_run(RunPlan(
-            plant=plant_name, controller=ctrl.name, duration_s=float(scenario.duration_s),
-            control_rate_hz=float(control_rate_hz), log_rate_hz=float(log_rate_used_hz),
-            n_steps=n_steps, n_rows=n_rows, columns=log_columns(ctrl.adaptive, plant_cols),
-            compiled=ctrl.kernel() is not None, substeps=subs))
-    started = False
-    try:  # building the model and the compiled loop takes a while: Ctrl-C there ends the run
-        plant_obj = make_plant(plant, params, dt, **(plant_options or {})) if isinstance(plant, str) else plant
+
+def _controller(spec: RunSpec, dt: float) -> Controller:
+    """Returns the run's controller (made from its name), inside its supervisor if any."""
+    c = spec.controller
+    if spec.supervisor == "fall-arrest":
+        from controllers.fall_arrest import FallArrestController
+
+        return FallArrestController(spec.params, dt, c)
+    return c if isinstance(c, Controller) else make_controller(c, spec.params, dt)
+
+
+def _run_plan(spec: RunSpec, f: _Frame, ctrl: Controller) -> RunPlan:
+    subs = spec.plant_options.get("substeps") if spec.plant_name == "mujoco" else None
+    return RunPlan(
+        plant=spec.plant_name, controller=ctrl.name, duration_s=float(spec.scenario.duration_s),
+        control_rate_hz=f.control_rate_hz, log_rate_hz=float(f.log_rate_used_hz),
+        n_steps=f.n_steps, n_rows=f.n_rows, columns=log_columns(ctrl.adaptive, f.plant_cols),
+        compiled=ctrl.kernel() is not None, substeps=subs)
+
+
+def _start(spec: RunSpec, f: _Frame, ctrl: Controller, sv: np.ndarray,
+           stop: StopRequest) -> tuple[str, Any, bool]:
+    """Returns the plant's name, the chunk driver and whether the run starts: building the
+    model and the compiled loop takes a while, and Ctrl-C there ends the run."""
+    plant_name, run_chunk, started = spec.plant_name, None, False
+    try:
+        plant = spec.plant
+        plant_obj = (make_plant(plant, spec.params, f.dt, **spec.run_plant_options())
+                     if isinstance(plant, str) else plant)
         plant_obj.reset(_torso_at(0.0, sv))
         plant_name = plant_obj.name
-        if tuple(getattr(plant_obj, "log_signals", ())) != plant_cols:  # the plant has the say
-            plant_cols = tuple(getattr(plant_obj, "log_signals", ()))
-            width = N_STATE_COLS if plant_cols else N_COLS
-            if keep_data:
-                _check_log_size(params, scenario, n_rows, width, log_rate_used_hz)
+        f.set_plant_cols(tuple(getattr(plant_obj, "log_signals", ())), spec)
         run_chunk = _driver(plant_obj, ctrl)
         started = not stop.requested  # a signal while the model or the loop compiled
     except KeyboardInterrupt:  # raised by a caller's own handler
         pass
+    return plant_name, run_chunk, started
 
-    # The loop's rows: LOG_COLUMNS, and every PLANT_STATE signal for a plant that reports some.
-    chunk = max(1, round(CHUNK_S * control_rate_hz))
-    cols = log_columns(ctrl.adaptive, plant_cols)
-    if plant_cols:
-        rows_cols = row_columns(plant_cols)
-        pick: Any = [rows_cols.index(c) for c in cols]
-    else:
-        pick = slice(0, len(cols))
-    if keep_data:  # the whole run's rows, log[r] = row r (sig[G_ROW0] = 0)
-        bufs = [np.full((n_rows, width), np.nan)]
+
+@dataclass
+class _Outcome:
+    """How the chunks ended: how, after how many periods and rows, in which buffer."""
+
+    ended: str
+    steps: int
+    rows_done: int
+    log: np.ndarray
+    wall_s: float
+
+
+def _run_chunks(spec: RunSpec, f: _Frame, hooks: _Hooks, stop: StopRequest, run_chunk: Any,
+                started: bool, cols: tuple[str, ...], pick: Any, acc: np.ndarray,
+                sv: np.ndarray, what: str) -> _Outcome:
+    """Runs the periods in chunks of CHUNK_S, rows handed on as they come."""
+    sig = new_signals()
+    win0, win1 = spec.scenario.evaluation_window(spec.params)
+    chunk = max(1, round(CHUNK_S * f.control_rate_hz))
+    if f.keep_data:  # the whole run's rows, log[r] = row r (sig[G_ROW0] = 0)
+        bufs = [np.full((f.n_rows, f.width), np.nan)]
     else:  # two chunk-sized buffers, in turn: one is filled while the other is written out
-        cap = min(n_rows, (chunk - 1) // log_every + 2)
-        bufs = [np.full((cap, width), np.nan) for _ in range(2)]
-    cur = 0
-    log = bufs[0]
-    row0 = 0
-    show = sys.stderr.isatty() if progress is None else progress
-    # Without a terminal (a log file, CI), a long run still says where it is: a line every
-    # PROGRESS_LINE_S of wall time, from the first such interval on.
-    lines = progress is None and not show
-    next_line = PROGRESS_LINE_S
-    bar = None
-    if show:
-        from tqdm import tqdm
-
-        bar = tqdm(total=round(scenario.duration_s, 3), unit="sim s", file=sys.stderr, leave=False)
-
+        cap = min(f.n_rows, (chunk - 1) // f.log_every + 2)
+        bufs = [np.full((cap, f.width), np.nan) for _ in range(2)]
+    cur, log, row0, k, rows_done = 0, bufs[0], 0, 0, 0
     ended = "completed" if started else "interrupted"
-    diverged_at = -1
-    k = 0
+    show = Progress(hooks.progress, f, float(spec.scenario.duration_s), what)
     wall0 = time.perf_counter()
-    # The time left from the periods run since the first chunk (which pays the loop's and
-    # the plant's first calls), not from the start: bws_mj.progress.TimeLeft.
-    timer = TimeLeft(n_steps)
-    rows_done = 0
 
     def hand_on(rows: np.ndarray) -> None:  # the writer thread: the CSV's rows, then the MCAP's
-        if on_data is not None:
-            on_data(cols, rows[:, pick])
-        if on_rows is not None:
-            on_rows(rows)
+        if hooks.on_data is not None:
+            hooks.on_data(cols, rows[:, pick])
+        if hooks.on_rows is not None:
+            hooks.on_rows(rows)
 
-    writer = _RowWriter(hand_on) if on_data is not None or on_rows is not None else None
+    writer = (RowWriter(hand_on) if hooks.on_data is not None or hooks.on_rows is not None
+              else None)
     # A message from inside the run (MuJoCo's warnings) names it: bws_mj.runlabel.
-    label = runlabel.running(f"{ctrl.name} on {plant_name}, {scenario.reference} reference, "
-                             f"{compensation_text(scenario.compensation)}, "
-                             f"{scenario.duration_s:g} s")
+    sc = spec.scenario
+    label = runlabel.running(f"{what}, {sc.reference} reference, "
+                             f"{compensation_text(sc.compensation)}, {sc.duration_s:g} s")
     label.__enter__()
     try:
-        while started and k < n_steps:
-            k1 = min(n_steps, k + chunk)
-            if not keep_data:  # this chunk's rows from log[0]; the buffer not being written out
+        while started and k < f.n_steps:
+            k1 = min(f.n_steps, k + chunk)
+            if not f.keep_data:  # this chunk's rows from log[0]; the buffer not written out
                 log, row0 = bufs[cur], rows_done
                 sig[G_ROW0] = row0
-            diverged_at = run_chunk(sv, sig, dt, k, k1, log, log_every, acc, win0, win1)
+            diverged_at = run_chunk(sv, sig, f.dt, k, k1, log, f.log_every, acc, win0, win1)
             k_end = k1 if diverged_at < 0 else diverged_at + 1
-            new_rows = min(n_rows, (k_end - 1) // log_every + 1)
+            new_rows = min(f.n_rows, (k_end - 1) // f.log_every + 1)
             # Progress is recorded before the rows are handed on, so that an interrupt inside
             # on_rows keeps the files in step (the MCAP never holds rows the CSV lacks).
             prev_rows, rows_done, k = rows_done, new_rows, k_end
             if writer is not None and new_rows > prev_rows:
                 writer.submit(log, row0, prev_rows, new_rows)
                 cur = (cur + 1) % len(bufs)
-            if bar is not None:
-                bar.update(round(k_end * dt, 3) - bar.n)
-            timer.update(k_end)
-            if lines and timer.elapsed() >= next_line:
-                el = timer.elapsed()
-                print(f"bws: {ctrl.name} on {plant_name}: {k_end * dt:.6g} of "
-                      f"{scenario.duration_s:g} s simulated ({100 * k_end / n_steps:.0f} %), "
-                      f"{el:.0f} s wall, {left_text(timer.left())}", file=sys.stderr,
-                      flush=True)
-                next_line = el + PROGRESS_LINE_S
+            show.update(k_end)
             if diverged_at >= 0:
                 ended = "diverged"
                 break
@@ -415,21 +365,63 @@ def _simulate(
         label.__exit__(None, None, None)
         if writer is not None:
             writer.close(log, row0, rows_done)
-        if bar is not None:
-            bar.close()
-    wall = time.perf_counter() - wall0
+        show.close()
+    return _Outcome(ended, k, rows_done, log, time.perf_counter() - wall0)
 
-    data = log[:rows_done] if keep_data else log[:0]
-    data = data[:, pick]
-    steps = k
-    t_end = steps * dt
-    stable = ended != "diverged"
+
+def _simulate(spec: RunSpec, hooks: _Hooks, stop: StopRequest) -> RunResult:
+    params, scenario = spec.params, spec.scenario
+    f = _frame(spec, hooks.keep_data)
+    sv = scenario.vector(params)
+    ctrl = _controller(spec, f.dt)
+    ctrl.reset()
+    acc = verdict_accumulator(params, ctrl)
+    if hooks.before_run is not None:
+        hooks.before_run(_run_plan(spec, f, ctrl))
+    plant_name, run_chunk, started = _start(spec, f, ctrl, sv, stop)
+    # The loop's rows: LOG_COLUMNS, and every PLANT_STATE signal for a plant that reports some.
+    cols = log_columns(ctrl.adaptive, f.plant_cols)
+    if f.plant_cols:
+        rows_cols = row_columns(f.plant_cols)
+        pick: Any = [rows_cols.index(c) for c in cols]
+    else:
+        pick = slice(0, len(cols))
+    out = _run_chunks(spec, f, hooks, stop, run_chunk, started, cols, pick, acc, sv,
+                      f"{ctrl.name} on {plant_name}")
+    data = out.log[:out.rows_done] if f.keep_data else out.log[:0]
+    return RunResult(
+        columns=cols,
+        data=data[:, pick],
+        metrics=_metrics(spec, f, acc, out, ctrl, plant_name),
+        params=params,
+        scenario=scenario,
+        controller=ctrl.name,
+        plant=plant_name,
+        options={"log_rate_hz": f.log_rate_used_hz, **_result_options(spec)},
+        n_rows=out.rows_done,
+        data_kept=f.keep_data,
+        spec=spec,
+        controller_obj=ctrl,
+    )
+
+
+def _result_options(spec: RunSpec) -> dict[str, Any]:
+    """Returns the plant's options as the result records them (those it was made with)."""
+    return spec.run_plant_options() if isinstance(spec.plant, str) else dict(spec.plant_options)
+
+
+def _metrics(spec: RunSpec, f: _Frame, acc: np.ndarray, out: _Outcome, ctrl: Controller,
+             plant_name: str) -> dict[str, Any]:
+    """Returns the run's metrics and verdict (bws_mj.loop.verdict)."""
+    params, scenario, ended = spec.params, spec.scenario, out.ended
+    win0, win1 = scenario.evaluation_window(params)
+    t_end = out.steps * f.dt
     window_n = acc[A_N]
     window_empty = window_n == 0
     metrics: dict[str, Any] = {
-        "stable": bool(stable),
+        "stable": bool(ended != "diverged"),
         "ended": ended,
-        "control_rate_hz": float(control_rate_hz),
+        "control_rate_hz": f.control_rate_hz,
         "plant": plant_name,
         "controller": ctrl.name,
         "reference": scenario.reference,
@@ -444,36 +436,50 @@ def _simulate(
         "min_rope_force_N": None if not math.isfinite(acc[A_MIN_F]) else float(acc[A_MIN_F]),
         "min_rope_force_after_s": MIN_FORCE_AFTER_S,
         "max_abs_torque_Nm": float(acc[A_MAX_U]),
-        "control_steps": int(steps),
-        "log_rate_hz": float(log_rate_used_hz),
-        "wall_time_s": float(wall),
+        "control_steps": int(out.steps),
+        "log_rate_hz": float(f.log_rate_used_hz),
+        "wall_time_s": float(out.wall_s),
     }
-    metrics.update(judge(params, scenario.reference, acc, dt, ended=ended, t_end=t_end,
+    metrics.update(judge(params, scenario.reference, acc, f.dt, ended=ended, t_end=t_end,
                          window=(win0, win1), duration_s=float(scenario.duration_s),
                          has_bounds=bool(acc[A_CFG_EST]), limit_modelled=_limits_torque(
-                             plant, plant_options, ctrl)))
-    if log_rate_used_hz != log_rate_hz:
-        metrics["log_rate_requested_hz"] = float(log_rate_hz)
+                             spec.plant, spec.plant_options, ctrl)))
+    if f.log_rate_used_hz != spec.log_rate_hz:
+        metrics["log_rate_requested_hz"] = float(spec.log_rate_hz)
     if ctrl.adaptive:
         metrics["final_estimates"] = ctrl.estimates.tolist()
     if ended == "diverged":
         metrics["message"] = (
             f"the closed loop diverged at t = {t_end:.6f} s at a control rate of "
-            f"{control_rate_hz:g} Hz: the sampled loop of these gains is unstable at this rate in "
-            "this scenario (`bws stability` gives the rate the gains need; a scenario far outside "
-            "the device's range, such as a huge torso motion, can also drive it there)"
+            f"{f.control_rate_hz:g} Hz: the sampled loop of these gains is unstable at this "
+            "rate in this scenario (`bws stability` gives the rate the gains need; a scenario "
+            "far outside the device's range, such as a huge torso motion, can also drive it "
+            "there)"
         )
     elif ended == "interrupted":
         metrics["message"] = f"interrupted at t = {t_end:.6f} s; results up to then are kept"
-    return RunResult(
-        columns=cols,
-        data=data,
-        metrics=metrics,
-        params=params,
-        scenario=scenario,
-        controller=ctrl.name,
-        plant=plant_name,
-        options={"log_rate_hz": log_rate_used_hz, **(plant_options or {})},
-        n_rows=rows_done,
-        data_kept=keep_data,
-    )
+    metrics.update(spec.notes)
+    return metrics
+
+
+def _check_log_size(params: ParamSet, scenario: Scenario, n_rows: int, width: int,
+                    log_rate_used_hz: float) -> None:
+    """Refuses a time series of n_rows x width floats over limits.max_log_bytes."""
+    log_bytes = float(n_rows) * width * 8
+    most = params.limits.max_log_bytes / (width * 8 * scenario.duration_s)
+    if log_bytes > params.limits.max_log_bytes:
+        raise ScenarioError(
+            f"the time series of {scenario.duration_s:g} s logged at {log_rate_used_hz:g} Hz would "
+            f"take {log_bytes / 1e9:.3g} GB of memory, over limits.max_log_bytes = "
+            f"{params.limits.max_log_bytes / 1e9:.3g} GB; valid: a shorter --duration, a lower "
+            f"--log-rate (at most {most:.3g} Hz here), or a higher [limits] max_log_bytes"
+        )
+
+
+def _limits_torque(plant: str | Plant, plant_options: Any, ctrl: Controller) -> bool:
+    """Returns whether the run limits the servo torque: the plant's torque-limit effect, or a
+    controller that bounds its own torque (``torque_limit_nm`` > 0)."""
+    opts = plant_options if isinstance(plant, str) else getattr(plant, "options", None)
+    if bool((opts or {}).get("torque_limit", False)):
+        return True
+    return float(getattr(ctrl, "torque_limit_nm", 0.0) or 0.0) > 0.0

@@ -158,6 +158,9 @@ class RunLogger:
     ):
         self.path = Path(path)
         self.run_id = run_id
+        #: More metadata records written at open() (name -> {key: text}): the run's
+        #: description, ``bws.spec`` (bws_mj.runner).
+        self.extra_metadata: dict[str, dict[str, str]] = {}
         self.params = params
         self.scenario = scenario
         self.controller = str(getattr(controller, "name", controller))
@@ -294,7 +297,7 @@ class RunLogger:
             run_id=self.run_id,
         )
         records[0][1]["log_time_zero_ns"] = str(self.log_time_zero_ns)
-        for name, record in records:
+        for name, record in [*records, *self.extra_metadata.items()]:
             self._writer.add_metadata(name, record)
         if self._scene is True:  # built meanwhile: _open_rest writes its part when it is needed
             self._start_scene()
