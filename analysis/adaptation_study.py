@@ -29,6 +29,7 @@ import numpy as np
 from analysis.report import Figures, markdown, na, table, verdict_cell, write_report
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import make_controller
 
@@ -87,8 +88,11 @@ def mismatch(factors: tuple[float, ...] = STIFFNESS_FACTORS, *, duration_s: floa
                                      "design": true.to_dict()["design"]})
                 opts = dict(MUJOCO_EFFECTS)
             ctrl = make_controller(ctl, nominal, 1.0 / rate)  # the controller keeps nominal k_l
-            r = simulate(true, Scenario("constant", COMPENSATION, duration_s), ctrl, plant=plant,
-                         control_rate_hz=rate, plant_options=opts, progress=False)
+            r = simulate(
+                RunSpec.of(true, Scenario("constant", COMPENSATION, duration_s), ctrl, plant=plant,
+                           control_rate_hz=rate, plant_options=opts),
+                progress=False,
+            )
             mx, rms = _errors(r, 5.0, duration_s)
             row: dict[str, Any] = {"gainset": name, "controller": ctl, "plant": plant,
                                    "stiffness_factor": f, "ended": r.metrics["ended"],
@@ -136,9 +140,11 @@ def targets(*, duration_s: float = DURATION_S, seed: int = 0) -> list[dict[str, 
         rate = p.design.control_rate_hz
         p = p.replace({"multibody": {"timestep_s": 1.0 / rate / MUJOCO_SUBSTEPS},
                        "design": p.to_dict()["design"]})
-        r = simulate(p, Scenario("constant", COMPENSATION, duration_s), p.design.controllers[0],
-                     plant="mujoco", plant_options={**MUJOCO_EFFECTS, "seed": seed},
-                     progress=False)
+        r = simulate(
+            RunSpec.of(p, Scenario("constant", COMPENSATION, duration_s), p.design.controllers[0],
+                       plant="mujoco", plant_options={**MUJOCO_EFFECTS, "seed": seed}),
+            progress=False,
+        )
         m = r.metrics
         target = TARGETS_N.get(name, TARGETS_N["adaptive_2khz"])
         err, tq = m["max_force_error_N"], m["max_abs_torque_window_Nm"]
@@ -166,8 +172,11 @@ def _long_case(name: str, compensation: str, reference: str, plant: str,
         p = p.replace({"multibody": {"timestep_s": 1.0 / rate / MUJOCO_SUBSTEPS},
                        "design": p.to_dict()["design"]})
         opts = dict(MUJOCO_EFFECTS)
-    r = simulate(p, Scenario(reference, compensation, duration_s), p.design.controllers[0],
-                 plant=plant, plant_options=opts, log_rate_hz=100.0, progress=False)
+    r = simulate(
+        RunSpec.of(p, Scenario(reference, compensation, duration_s), p.design.controllers[0],
+                   plant=plant, plant_options=opts, log_rate_hz=100.0),
+        progress=False,
+    )
     return _long_row(name, p, r, compensation, reference, plant, duration_s)
 
 
@@ -200,8 +209,10 @@ def long_runs(*, duration_s: float = LONG_DURATION_S, plants: tuple[str, ...] = 
         if progress is not None:
             progress(rows[-1])
     p = ParamSet().replace({"adaptation": {"law": "projection"}, "design": ParamSet().to_dict()["design"]})
-    r = simulate(p, Scenario("constant", "none", duration_s), "adaptive", log_rate_hz=100.0,
-                 progress=False)
+    r = simulate(
+        RunSpec.of(p, Scenario("constant", "none", duration_s), "adaptive", log_rate_hz=100.0),
+        progress=False,
+    )
     rows.append(_long_row("table1 + projection", p, r, "none", "constant", "lumped", duration_s))
     if progress is not None:
         progress(rows[-1])

@@ -39,6 +39,7 @@ import numpy as np
 from bws_mj import stability as st
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import kernel, make_controller
 from controllers.base import Controller
@@ -105,8 +106,11 @@ def regressor_rms(params: ParamSet, controller: str, rate_hz: float, *,
     frozen at a_hat(0), on the design scenario at ``rate_hz``."""
     n = round(duration_s * rate_hz)
     probe = _Probe(cast(PaperController, make_controller(controller, params, 1.0 / rate_hz)), n)
-    r = simulate(params, Scenario("constant", DESIGN_COMPENSATION, duration_s), probe,
-                 control_rate_hz=rate_hz, log_rate_hz=10.0, progress=False)
+    r = simulate(
+        RunSpec.of(params, Scenario("constant", DESIGN_COMPENSATION, duration_s), probe,
+                   control_rate_hz=rate_hz, log_rate_hz=10.0),
+        progress=False,
+    )
     if r.metrics["ended"] != "completed":
         raise RuntimeError(f"the frozen loop of {controller} at {rate_hz:g} Hz {r.metrics['ended']}")
     k0 = round(WINDOW_START_S * rate_hz)
@@ -272,8 +276,11 @@ def evaluate(name: str, *, duration_s: float = DESIGN_DURATION_S, plant: str = "
              plant_options: dict[str, Any] | None = None) -> dict[str, Any]:
     """Returns the figures of a shipped adaptive set on the design scenario."""
     p = load_params(name)
-    r = simulate(p, Scenario("constant", DESIGN_COMPENSATION, duration_s), p.design.controllers[0],
-                 plant=plant, plant_options=plant_options, progress=False)
+    r = simulate(
+        RunSpec.of(p, Scenario("constant", DESIGN_COMPENSATION, duration_s),
+                   p.design.controllers[0], plant=plant, plant_options=plant_options),
+        progress=False,
+    )
     m = r.metrics
     return {"gainset": name, "plant": plant, "ended": m["ended"], "duration_s": duration_s,
             "max_force_error_after_5s_N": m["max_force_error_N"],

@@ -17,6 +17,7 @@ import numpy as np
 
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 
@@ -66,8 +67,11 @@ def projection_study(
             if a4_min_ns_per_m is not None:
                 ad["a4_min_ns_per_m"] = a4_min_ns_per_m
             p = base.replace({"adaptation": ad})
-            r = simulate(p, Scenario("constant", comp, duration_s), "adaptive",
-                         control_rate_hz=rate_hz, log_rate_hz=100.0, progress=False)
+            r = simulate(
+                RunSpec.of(p, Scenario("constant", comp, duration_s), "adaptive",
+                           control_rate_hz=rate_hz, log_rate_hz=100.0),
+                progress=False,
+            )
             m = r.metrics
             rows.append({
                 "compensation": comp,
@@ -100,8 +104,11 @@ def initial_estimate_sweep(
     rows = []
     for ratio in ratios:
         p = base.replace({"adaptation": {"initial_estimate_ratio": float(ratio), "projection": projection}})
-        r = simulate(p, Scenario("constant", compensation, duration_s), "adaptive",
-                     control_rate_hz=rate_hz, log_rate_hz=100.0, progress=False)
+        r = simulate(
+            RunSpec.of(p, Scenario("constant", compensation, duration_s), "adaptive",
+                       control_rate_hz=rate_hz, log_rate_hz=100.0),
+            progress=False,
+        )
         m = r.metrics
         rows.append({
             "initial_estimate_ratio": float(ratio),

@@ -51,6 +51,7 @@ from bws_mj.params.cascade import (
     device_resonance_rad_per_s,
     force_per_motor_angle,
 )
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import kernel_cascade as kc
 from controllers.base import Controller
@@ -221,8 +222,11 @@ def lumped_error(params: ParamSet, control_rate_hz: float, *, delay_periods: int
     rate, n = _check_rate(control_rate_hz, delay_periods)
     ctl = DelayedController(CascadeController(params, 1.0 / rate), n, force_noise_n, seed,
                             torso_noise_m)
-    run = simulate(params, Scenario(reference, compensation, duration_s, window_start_s), ctl,
-                   control_rate_hz=rate, progress=False, keep_data=False)
+    run = simulate(
+        RunSpec.of(params, Scenario(reference, compensation, duration_s, window_start_s), ctl,
+                   control_rate_hz=rate),
+        progress=False, keep_data=False,
+    )
     m = run.metrics
     return {"stable": bool(m["stable"]), "ended": m["ended"],
             "max_force_error_N": m["max_force_error_N"],

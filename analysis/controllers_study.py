@@ -16,7 +16,7 @@ rope 0.5, 1 and 2 x as stiff as the controller assumes; the torso sensor exact o
 z is measured); max |force error| over 5 s to the end.
 
 Every design and every run is a task of ``executor`` (``submit(fn, *args) -> handle`` with
-``result()``: ``bws_mj.sweep.execute.TaskExecutor``, the engine of ``bws sweep``, which the
+``result()``: ``bws_mj.sweep.tasks.TaskExecutor``, the engine of ``bws sweep``, which the
 command hands in; None: here, one after another). The tasks are module functions
 (:func:`design_task`, :func:`run_task`) of plain arguments, so any worker runs them.
 
@@ -40,6 +40,7 @@ from analysis.report import Figures, figure_links, markdown, table, write_report
 from analysis.tasks import submit
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet, load_params, shipped_gainsets
+from bws_mj.runspec import RunSpec
 
 CONTROLLERS = ("model-based", "force-integral", "adaptive-force-integral", "lqg", "cascade")
 RATES_HZ = (500.0, 1000.0, 2000.0, 5000.0)
@@ -164,9 +165,11 @@ def _run(design: dict[str, Any], rope: str, rope_scale: float, duration_s: float
     ctrl: Any = make_controller(c, params, 1.0 / rate)
     if zn > 0.0:  # the torso sensor's noise on the z the controller reads
         ctrl = DelayedController(ctrl, 0, 0.0, seed, zn)
-    r = simulate(true, Scenario("constant", "partial", duration_s), ctrl, plant="mujoco",
-                 control_rate_hz=rate, plant_options={**eff, "seed": seed}, progress=False,
-                 keep_data=False)
+    r = simulate(
+        RunSpec.of(true, Scenario("constant", "partial", duration_s), ctrl, plant="mujoco",
+                   control_rate_hz=rate, plant_options={**eff, "seed": seed}),
+        progress=False, keep_data=False,
+    )
     m = r.metrics
     ok = bool(m["stable"]) and m["ended"] == "completed"
     return {"ended": m["ended"], "stable": ok,

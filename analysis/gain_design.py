@@ -69,6 +69,7 @@ from bws_mj.errors import ParameterError
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import ParamSet, load_params, shipped_gainsets
 from bws_mj.plants.lumped import LumpedPlant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers.paper import PaperController
 
@@ -318,8 +319,11 @@ def run(
     plant: Any = "lumped"
     if getattr(ctrl, "compiled", True) is False or not isinstance(controller, str):
         plant = LumpedPlant(params.device, 1.0 / rate_hz)
-    return simulate(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz,
-                    log_rate_hz=log_rate_hz, progress=False)
+    return simulate(
+        RunSpec.of(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz,
+                   log_rate_hz=log_rate_hz),
+        progress=False,
+    )
 
 
 def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool = True) -> dict[str, Any]:
@@ -422,8 +426,11 @@ def evaluate_mujoco(
     for label, effects in (cases or MUJOCO_EFFECT_CASES).items():
         ctrl = st.build_controller(gs.controller_spec(), p, 1.0 / rate)
         plant = MujocoPlant(p, 1.0 / rate, seed=seed, **effects)
-        r = simulate(p, Scenario("constant", EVAL_COMPENSATION, duration_s), ctrl, plant=plant,
-                     control_rate_hz=rate, progress=False)
+        r = simulate(
+            RunSpec.of(p, Scenario("constant", EVAL_COMPENSATION, duration_s), ctrl, plant=plant,
+                       control_rate_hz=rate),
+            progress=False,
+        )
         m = r.metrics
         err, tq = m["max_force_error_N"], m["max_abs_torque_window_Nm"]
         rows.append({

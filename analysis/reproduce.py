@@ -23,6 +23,7 @@ from bws_mj.mcap.provenance import reproducible
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import COMPENSATIONS, Scenario
 from controllers import CONTROLLERS
 
@@ -52,8 +53,9 @@ def run_all(
             if progress:
                 progress(f"{ctrl} / {VARIANT_LABEL[comp]}")
             runs[(ctrl, comp)] = run_and_save(
-                params, Scenario("constant", comp, duration_s), ctrl,
-                control_rate_hz=control_rate_hz, out=out / f"{ctrl}_{comp}", mcap=mcap,
+                RunSpec.of(params, Scenario("constant", comp, duration_s), ctrl,
+                           control_rate_hz=control_rate_hz, mcap=mcap),
+                out=out / f"{ctrl}_{comp}",
             )
     return runs
 

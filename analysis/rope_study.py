@@ -20,6 +20,7 @@ from analysis.tasks import submit
 from bws_mj.errors import BwsError
 from bws_mj.loop import simulate
 from bws_mj.params import ROPE_PRESETS, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: Every effect of the sectioned rope (bws_mj.plants.mujoco.effects.EFFECTS).
@@ -52,9 +53,12 @@ def run_case(gs: str, preset: str, f: float, duration_s: float,
     for _ in range(4):  # a lighter pulley needs a shorter physics step
         try:
             q = p.replace({"multibody": {"max_timestep_s": step}})
-            r = simulate(q, Scenario("constant", "full", duration_s), ctl,
-                         plant="mujoco", control_rate_hz=rate, log_rate_hz=100.0,
-                         plant_options=dict(ALL_ROPE_EFFECTS), progress=False)
+            r = simulate(
+                RunSpec.of(q, Scenario("constant", "full", duration_s), ctl, plant="mujoco",
+                           control_rate_hz=rate, log_rate_hz=100.0,
+                           plant_options=dict(ALL_ROPE_EFFECTS)),
+                progress=False,
+            )
         except BwsError as exc:
             if "cannot resolve" not in str(exc):
                 row.update(ended="refused", reason=str(exc))
@@ -87,7 +91,7 @@ def run_study(out: Path, *, gainsets: tuple[str, ...] = DEFAULT_GAINSETS,
     and *meets* the target where it also keeps max |F error| <= ``max_error_n``.
 
     Each run is a task of ``executor`` (``submit(fn, *args) -> handle`` with ``result()``:
-    ``bws_mj.sweep.execute.TaskExecutor``, as ``bws study controllers`` uses it); ``None``
+    ``bws_mj.sweep.tasks.TaskExecutor``, as ``bws study controllers`` uses it); ``None``
     runs them here, one after another."""
     from analysis.report import markdown, table, write_report
 

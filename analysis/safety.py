@@ -21,6 +21,7 @@ from bws_mj.loop import RunResult
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import make_controller
 from controllers.fall_arrest import FallArrestController
@@ -73,10 +74,11 @@ def run_study(params: ParamSet, out: Path, *, controller: str = "model-based",
     for label in ("paper controller", "with fall arrest"):
         ctrl = (make_controller(controller, params, dt) if label == "paper controller"
                 else FallArrestController(params, dt, controller))
-        runs[label] = run_and_save(params, sc, ctrl, plant="mujoco", control_rate_hz=rate_hz,
-                                   out=out / label.replace(" ", "_"), mcap=mcap,
-                                   plant_options={"fall": True}, log_rate_hz=1000.0,
-                                   viz_rate_hz=viz_rate_hz)
+        runs[label] = run_and_save(
+            RunSpec.of(params, sc, ctrl, plant="mujoco", control_rate_hz=rate_hz, mcap=mcap,
+                       plant_options={"fall": True}, log_rate_hz=1000.0, viz_rate_hz=viz_rate_hz),
+            out=out / label.replace(" ", "_"),
+        )
         if isinstance(ctrl, FallArrestController):
             tripped, tripped_by = ctrl.tripped_at_s, ctrl.tripped_by
     scores = {k: score(r, fall_at) for k, r in runs.items()}

@@ -23,6 +23,7 @@ from bws_mj import stability as st
 from bws_mj.loop import default_rate_hz, simulate
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: Rates of the simulation cross-check, relative to the bracket of the minimum rate.
@@ -100,8 +101,10 @@ def minimum_rate_section(
         "radius_at_stable": st.spectral_radius(params, controller, hi),
     }
     if check and lo > 0:
-        runner = run or (lambda p, sc, c, rate: simulate(p, sc, c, control_rate_hz=rate,
-                                                         log_rate_hz=1000.0, progress=False))
+        runner = run or (lambda p, sc, c, rate: simulate(
+            RunSpec.of(p, sc, c, control_rate_hz=rate, log_rate_hz=1000.0),
+            progress=False,
+        ))
         f_above, f_below = CHECK_ABOVE * hi, CHECK_BELOW * lo
         rho_above = st.spectral_radius(params, controller, f_above)
         rho_below = st.spectral_radius(params, controller, f_below)
@@ -148,14 +151,20 @@ def lyapunov_section(
     log_rate = min(rate_hz, 50e3)
     for ctl in controllers:
         for comp in compensations:
-            r = simulate(params, Scenario("constant", comp, duration_s), ctl,
-                         control_rate_hz=rate_hz, log_rate_hz=log_rate, progress=False)
+            r = simulate(
+                RunSpec.of(params, Scenario("constant", comp, duration_s), ctl,
+                           control_rate_hz=rate_hz, log_rate_hz=log_rate),
+                progress=False,
+            )
             key = f"{ctl}/{comp}"
             s = lyapunov.lyapunov_series(r)
             series[key] = s
             # The start, logged at every control period (the fast poles act here).
-            r0 = simulate(params, Scenario("constant", comp, LYAPUNOV_START_S), ctl,
-                          control_rate_hz=rate_hz, log_rate_hz=rate_hz, progress=False)
+            r0 = simulate(
+                RunSpec.of(params, Scenario("constant", comp, LYAPUNOV_START_S), ctl,
+                           control_rate_hz=rate_hz, log_rate_hz=rate_hz),
+                progress=False,
+            )
             summaries[key] = {
                 "ended": r.metrics["ended"],
                 "log_rate_hz": log_rate,

@@ -2,7 +2,7 @@
 
 The studies that run on the sweep executor (``bws study controllers``, ``bws study rope``)
 submit each task through :func:`submit`: ``executor`` is the command layer's
-``bws_mj.sweep.execute.TaskExecutor`` (this floor cannot import the sweep), or None for
+``bws_mj.sweep.tasks.TaskExecutor`` (this floor cannot import the sweep), or None for
 ``--serial``.
 """
 

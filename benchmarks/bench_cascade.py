@@ -21,6 +21,7 @@ import time
 
 from bws_mj.loop import simulate
 from bws_mj.params import load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 CASES = {"cascade": "cascade_1khz", "model-based": "rate_1khz_paper_structure"}
@@ -31,8 +32,11 @@ def one_run(controller: str, duration_s: float) -> tuple[float, float]:
     """Returns control periods per second of one MuJoCo run (wall, CPU)."""
     params = load_params(CASES[controller])
     c0 = time.process_time()
-    res = simulate(params, Scenario("constant", "partial", duration_s), controller,
-                   plant="mujoco", control_rate_hz=RATE_HZ, progress=False, keep_data=False)
+    res = simulate(
+        RunSpec.of(params, Scenario("constant", "partial", duration_s), controller, plant="mujoco",
+                   control_rate_hz=RATE_HZ),
+        progress=False, keep_data=False,
+    )
     cpu = time.process_time() - c0
     m = res.metrics
     assert m["ended"] == "completed" and m["stable"], (controller, m["ended"])

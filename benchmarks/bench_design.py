@@ -29,6 +29,7 @@ from analysis import drive_design as dd
 from analysis.drive_sim import simulate_drive
 from bws_mj.loop import simulate
 from bws_mj.params import load_params, shipped_gainsets
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import make_controller
 
@@ -54,13 +55,19 @@ def design_time() -> None:
 def closed_loop_speed(repeats: int, duration: float) -> None:
     runs: dict[str, list[float]] = {"lqg": [], "model-based": []}
     for c, gs in (("lqg", "lqg_1khz"), ("model-based", "rate_1khz_paper_structure")):
-        simulate(load_params(gs), Scenario("constant", "partial", 0.05), c, plant="mujoco",
-                 control_rate_hz=1000.0, progress=False)  # warm-up: the loop's compilation
+        simulate(
+            RunSpec.of(load_params(gs), Scenario("constant", "partial", 0.05), c, plant="mujoco",
+                       control_rate_hz=1000.0),
+            progress=False,
+        )  # warm-up: the loop's compilation
     for _ in range(repeats):
         for c, gs in (("lqg", "lqg_1khz"), ("model-based", "rate_1khz_paper_structure")):
             p = load_params(gs)
-            res = simulate(p, Scenario("constant", "partial", duration), c, plant="mujoco",
-                           control_rate_hz=1000.0, progress=False)
+            res = simulate(
+                RunSpec.of(p, Scenario("constant", "partial", duration), c, plant="mujoco",
+                           control_rate_hz=1000.0),
+                progress=False,
+            )
             runs[c].append(res.metrics["control_steps"] / res.metrics["wall_time_s"])
     a, b = statistics.median(runs["lqg"]), statistics.median(runs["model-based"])
     print(f"2. MuJoCo closed loop, 1 kHz, {duration:g} s, median of {repeats}: lqg {a:.0f} "

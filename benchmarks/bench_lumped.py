@@ -21,6 +21,7 @@ from scipy.integrate import solve_ivp
 from bws_mj.loop import initial_state, simulate
 from bws_mj.params import ParamSet
 from bws_mj.plants import lumped
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario, reference, torso
 from bws_mj.stability import default_control_rate_hz
 from controllers import make_controller
@@ -61,11 +62,14 @@ def main(argv=None) -> None:
     params = ParamSet()
     rate = default_control_rate_hz(params)
     sc = Scenario("constant", "full", 20.0)
-    simulate(params, Scenario("constant", "full", 0.01), "model-based", control_rate_hz=rate, progress=False)  # compile
+    simulate(
+        RunSpec.of(params, Scenario("constant", "full", 0.01), "model-based", control_rate_hz=rate),
+        progress=False,
+    )  # compile
     walls, cpus = [], []
     for _ in range(args.repeats):
         t0, c0 = time.perf_counter(), time.thread_time()
-        simulate(params, sc, "model-based", control_rate_hz=rate, progress=False)
+        simulate(RunSpec.of(params, sc, "model-based", control_rate_hz=rate), progress=False)
         walls.append(time.perf_counter() - t0)
         cpus.append(time.thread_time() - c0)
     med = statistics.median(walls)
@@ -80,9 +84,15 @@ def main(argv=None) -> None:
 
     h = args.ivp_horizon
     short = Scenario("constant", "full", h)
-    ours = simulate(params, short, "model-based", control_rate_hz=rate, progress=False, log_rate_hz=rate)
+    ours = simulate(
+        RunSpec.of(params, short, "model-based", control_rate_hz=rate, log_rate_hz=rate),
+        progress=False,
+    )
     t0 = time.perf_counter()
-    ours = simulate(params, short, "model-based", control_rate_hz=rate, progress=False, log_rate_hz=rate)
+    ours = simulate(
+        RunSpec.of(params, short, "model-based", control_rate_hz=rate, log_rate_hz=rate),
+        progress=False,
+    )
     t_ours = time.perf_counter() - t0
     for rtol, atol in ((1e-6, 1e-9), (1e-9, 1e-12)):
         t0 = time.perf_counter()

@@ -39,6 +39,7 @@ from pathlib import Path
 from bws_mj.loop import simulate
 from bws_mj.mcap import RunLogger
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import CONTROLLERS
 
@@ -88,11 +89,12 @@ def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, 
     """Returns medians of plain and logged run times [s], overhead [%] and file size."""
     params = ParamSet()
     scenario = Scenario("constant", "full", duration_s)
-    simulate(params, Scenario("constant", "full", 0.01), controller)  # compile / load caches
+    # compile / load caches
+    simulate(RunSpec.of(params, Scenario("constant", "full", 0.01), controller))
     path = out / f"bench_{controller}.mcap"
 
     def plain() -> None:
-        simulate(params, scenario, controller, log_rate_hz=log_rate_hz, progress=False)
+        simulate(RunSpec.of(params, scenario, controller, log_rate_hz=log_rate_hz), progress=False)
 
     def logged() -> None:
         with RunLogger(
@@ -104,23 +106,15 @@ def bench(controller: str, *, runs: int, duration_s: float, log_rate_hz: float, 
             argv=sys.argv,
         ) as logger:
             r = simulate(
-                params,
-                scenario,
-                controller,
-                log_rate_hz=log_rate_hz,
-                progress=False,
-                on_rows=logger.on_rows,
+                RunSpec.of(params, scenario, controller, log_rate_hz=log_rate_hz),
+                progress=False, on_rows=logger.on_rows,
             )
             logger.finish(r)
 
     batches: list = []
     result = simulate(
-        params,
-        scenario,
-        controller,
-        log_rate_hz=log_rate_hz,
-        progress=False,
-        on_rows=lambda rows: batches.append(rows.copy()),
+        RunSpec.of(params, scenario, controller, log_rate_hz=log_rate_hz),
+        progress=False, on_rows=lambda rows: batches.append(rows.copy()),
     )
 
     def logger_only() -> None:  # the same rows and metrics, without the simulation
@@ -177,9 +171,11 @@ def bench_mujoco(*, runs: int, duration_s: float, viz_rate_hz: float, out: Path)
 
     params = load_params("rate_1khz")
     scenario = Scenario("constant", "full", duration_s)
-    kw = {"plant": "mujoco", "control_rate_hz": 1000.0, "log_rate_hz": 1000.0, "progress": False}
+    kw = {"plant": "mujoco", "control_rate_hz": 1000.0, "log_rate_hz": 1000.0}
     ctl = "force-integral"
-    simulate(params, Scenario("constant", "full", 0.05), ctl, **kw)  # compile the callback
+    spec = RunSpec.of(params, scenario, ctl, **kw)
+    simulate(RunSpec.of(params, Scenario("constant", "full", 0.05), ctl, **kw),
+             progress=False)  # compile the callback
     has_scene = "scene" in inspect.signature(RunLogger).parameters
     path = out / "bench_mujoco.mcap"
 
@@ -189,16 +185,16 @@ def bench_mujoco(*, runs: int, duration_s: float, viz_rate_hz: float, out: Path)
                          argv=sys.argv, **extra)
 
     def plain() -> None:
-        simulate(params, scenario, ctl, **kw)
+        simulate(spec, progress=False)
 
     def logged(scene: bool) -> int:
         with logger(scene) as lg:
-            r = simulate(params, scenario, ctl, on_rows=lg.on_rows, **kw)
+            r = simulate(spec, on_rows=lg.on_rows, progress=False)
             lg.finish(r)
         return path.stat().st_size
 
     batches: list = []
-    result = simulate(params, scenario, ctl, on_rows=lambda rows: batches.append(rows.copy()), **kw)
+    result = simulate(spec, on_rows=lambda rows: batches.append(rows.copy()), progress=False)
 
     def logger_only(scene: bool) -> None:
         with logger(scene) as lg:

@@ -27,6 +27,7 @@ import numpy as np
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
 from bws_mj.plants.mujoco.plant import MujocoPlant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from bws_mj.stability import default_control_rate_hz, minimum_stable_rate_hz
 
@@ -36,8 +37,11 @@ def closed_loop_rate(params: ParamSet, rate_hz: float, n: int, screw: str) -> tu
     by wall time and by process CPU time."""
     sc = Scenario("constant", "full", n / rate_hz)
     c0 = time.process_time()
-    res = simulate(params, sc, "model-based", plant="mujoco", control_rate_hz=rate_hz,
-                   progress=False, plant_options={"screw": screw})
+    res = simulate(
+        RunSpec.of(params, sc, "model-based", plant="mujoco", control_rate_hz=rate_hz,
+                   plant_options={"screw": screw}),
+        progress=False,
+    )
     cpu = time.process_time() - c0
     assert res.metrics["ended"] == "completed", res.metrics
     steps = res.metrics["control_steps"]
@@ -60,8 +64,11 @@ def scenario_wall_s(params: ParamSet, rate_hz: float, screw: str, compensation: 
     """Returns (wall time [s], metrics with "cpu_time_s") of one run on the MuJoCo plant."""
     sc = Scenario("constant", compensation, duration_s)
     c0 = time.process_time()
-    res = simulate(params, sc, controller, plant="mujoco", control_rate_hz=rate_hz,
-                   progress=False, plant_options={"screw": screw})
+    res = simulate(
+        RunSpec.of(params, sc, controller, plant="mujoco", control_rate_hz=rate_hz,
+                   plant_options={"screw": screw}),
+        progress=False,
+    )
     res.metrics["cpu_time_s"] = time.process_time() - c0
     return res.metrics["wall_time_s"], res.metrics
 

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from bws_mj.params import ParamSet
 from bws_mj.render import RenderSettings, render_scenario
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: Gains stable at a few kHz (minimum stable rate about 1.46 kHz): a cheap simulation.
@@ -64,14 +65,10 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(args.repeat):
             t0 = time.perf_counter()
             _, st = render_scenario(
-                params,
-                scenario,
-                "model-based",
+                RunSpec.of(params, scenario, "model-based", plant=plant,
+                           control_rate_hz=CONTROL_RATE_HZ, mcap=not args.no_mcap),
                 out_mp4=Path(tmp) / f"v{k}.mp4",
                 settings=settings,
-                plant=plant,
-                control_rate_hz=CONTROL_RATE_HZ,
-                mcap=not args.no_mcap,
                 progress=False,
             )
             total = time.perf_counter() - t0

@@ -22,6 +22,7 @@ from pathlib import Path
 from bws_mj.loop import simulate
 from bws_mj.mcap import RunLogger
 from bws_mj.params import load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 
@@ -32,10 +33,10 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     base = load_params("rate_1khz")
     scenario = Scenario("constant", "full", a.duration)
-    kw = {"plant": "mujoco", "control_rate_hz": 1000.0, "log_rate_hz": 1000.0, "progress": False}
+    spec = RunSpec.of(base, scenario, "force-integral", plant="mujoco", control_rate_hz=1000.0,
+                      log_rate_hz=1000.0)
     batches: list = []
-    result = simulate(base, scenario, "force-integral",
-                      on_rows=lambda rows: batches.append(rows.copy()), **kw)
+    result = simulate(spec, on_rows=lambda rows: batches.append(rows.copy()), progress=False)
     periods = {"1 s": 1.0, "per chunk (0.25 s)": 0.25}
     cpu: dict[str, list[float]] = {k: [] for k in periods}
     wall: dict[str, list[float]] = {k: [] for k in periods}

@@ -28,6 +28,7 @@ import numpy as np
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
 from bws_mj.plants.mujoco.plant import MujocoPlant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: Every rope effect of the sectioned rope (issue 16) that is built.
@@ -44,8 +45,11 @@ def closed_loop(params: ParamSet, controller: str, rate_hz: float, duration_s: f
                 opts: dict) -> tuple[float, float, dict]:
     """Returns (physics steps/s by wall, by CPU, metrics) of one closed-loop run."""
     c0 = time.process_time()
-    res = simulate(params, Scenario("constant", "partial", duration_s), controller, plant="mujoco",
-                   control_rate_hz=rate_hz, progress=False, plant_options=dict(opts) or None)
+    res = simulate(
+        RunSpec.of(params, Scenario("constant", "partial", duration_s), controller, plant="mujoco",
+                   control_rate_hz=rate_hz, plant_options=dict(opts) or None),
+        progress=False,
+    )
     cpu = time.process_time() - c0
     steps = res.metrics["control_steps"] * MujocoPlant(params, 1.0 / rate_hz, **opts).substeps
     return steps / res.metrics["wall_time_s"], steps / cpu, res.metrics

@@ -22,6 +22,7 @@ import numpy as np
 from bws_mj import suite
 from bws_mj.loop import simulate
 from bws_mj.params import load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 RATE_HZ = 2000.0
@@ -55,9 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     zero = np.zeros(1)
 
     def run_loop():
-        return simulate(params, Scenario("constant", "full", args.duration), "model-based",
-                        plant="mujoco", control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ,
-                        progress=False)
+        return simulate(
+            RunSpec.of(params, Scenario("constant", "full", args.duration), "model-based",
+                       plant="mujoco", control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ),
+            progress=False,
+        )
 
     episode(suite.load("hold_force", params=params, time_limit=0.01), policy)  # compile
     run = run_loop()  # compile the callback

@@ -36,6 +36,14 @@ import mujoco
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet
 from bws_mj.scenarios import Scenario
+try:  # the one run description (RunSpec) first; a tree from before it: the keyword arguments
+    from bws_mj.runspec import RunSpec
+
+    def run(p, sc, ctl, **kw):
+        return simulate(RunSpec.of(p, sc, ctl, **kw), progress=False)
+except ImportError:
+    def run(p, sc, ctl, **kw):
+        return simulate(p, sc, ctl, progress=False, **kw)
 try:
     from bws_mj.plants.mujoco.plant import MujocoPlant
 except ImportError:  # a checkout from before the plants/ layout
@@ -44,21 +52,21 @@ which = sys.argv[1]
 p = ParamSet()
 if which in ("lumped", "adaptive"):
     ctl = "model-based" if which == "lumped" else "adaptive"
-    simulate(p, Scenario("constant", "full", 0.01), ctl, control_rate_hz=500e3, progress=False)
+    run(p, Scenario("constant", "full", 0.01), ctl, control_rate_hz=500e3)
     t0, c0 = time.perf_counter(), time.thread_time()
-    simulate(p, Scenario("constant", "full", 20.0), ctl, control_rate_hz=500e3, progress=False)
+    run(p, Scenario("constant", "full", 20.0), ctl, control_rate_hz=500e3)
     print(json.dumps({f"{which}_wall_s": time.perf_counter() - t0,
                       f"{which}_cpu_s": time.thread_time() - c0}))
 else:
     import statistics
     n = 200_000
-    simulate(p, Scenario("constant", "full", 0.004), "model-based", plant="mujoco",
-             control_rate_hz=500e3, progress=False)
+    run(p, Scenario("constant", "full", 0.004), "model-based", plant="mujoco",
+        control_rate_hz=500e3)
     closed, raw = [], []
     for _ in range(5):  # closed loop and raw mj_step interleaved, by process CPU time
         c0 = time.process_time()
-        simulate(p, Scenario("constant", "full", n / 500e3), "model-based", plant="mujoco",
-                 control_rate_hz=500e3, progress=False)
+        run(p, Scenario("constant", "full", n / 500e3), "model-based", plant="mujoco",
+            control_rate_hz=500e3)
         closed.append(n / (time.process_time() - c0))
         plant = MujocoPlant(p, 1 / 500e3)
         plant.reset(np.zeros(3))

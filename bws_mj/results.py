@@ -69,13 +69,14 @@ def prepare_fresh_dir(out: Path, *, overwrite: bool = False, option: str = "--ou
         held = sorted(p.name for p in out.iterdir())
         if held and not overwrite:
             shown = ", ".join(held[:4]) + (", ..." if len(held) > 4 else "")
-            raise BwsError(f"{option} {str(out)!r} is not empty (holds {shown}): an older output; "
-                           "valid: a new or empty directory, or pass --overwrite to replace it whole")
+            raise BwsError(f"{option} {str(out)!r} is not empty (holds {shown}): an older "
+                           "output; valid: a new or empty directory, or pass --overwrite to "
+                           "replace it whole")
         if held:
             if not any(m in held for m in OUTPUT_MARKERS):
-                raise BwsError(f"--overwrite: {option} {str(out)!r} does not hold a bws output (none "
-                               f"of {', '.join(OUTPUT_MARKERS)}); not removed; valid: a new or "
-                               "empty directory")
+                raise BwsError(f"--overwrite: {option} {str(out)!r} does not hold a bws output "
+                               f"(none of {', '.join(OUTPUT_MARKERS)}); not removed; valid: a "
+                               "new or empty directory")
             import shutil
 
             try:

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bws_mj import estimate
 from bws_mj.errors import BwsError
-from bws_mj.estimate import check_output
 from bws_mj.interrupts import stop_on_signals
 from bws_mj.loop import RunResult, simulate
 from bws_mj.loop.verdict import failed_verdict
@@ -64,13 +64,11 @@ def run_and_save(
     (with ``hold_rows``, the rows wait for them, so that the file stays in log-time order);
     ``logger`` is None without an MCAP file. ``argv`` is the command line recorded.
 
-    The rows stream to disk as the run goes, chunk by chunk: timeseries.csv (as
-    ``timeseries.csv.tmp`` until the run ends) and run.mcap. ``keep_data`` says whether the
-    result also holds them in memory (``simulate(keep_data=...)``: None where they fit
-    ``[limits] max_log_bytes``; False for flat memory however long the run). Before the run
-    begins, its files are estimated (:func:`bws_mj.estimate.check_output`): a run that would
-    not fit the free disk of ``out`` or ``[limits] max_output_bytes`` is refused (exit 2),
-    and a long one says what it will write and how long it takes.
+    The rows stream to disk as the run goes (timeseries.csv as ``timeseries.csv.tmp`` until
+    the run ends, and run.mcap); ``keep_data``: whether the result also holds them
+    (``simulate(keep_data=...)``). Before the run begins its files are estimated
+    (:func:`bws_mj.estimate.check_output`): one that would not fit the free disk of ``out``
+    or ``[limits] max_output_bytes`` is refused (exit 2); a long one says what it writes.
     """
     # Signals are only recorded from here to the end (bws_mj.interrupts): the run stops after
     # its chunk and its files are written whole, however many signals follow; one that lands
@@ -85,7 +83,7 @@ def run_and_save(
             logger = _logger(spec, rundir.path, argv, hold_rows, run_id)
 
             def before_run(plan: Any) -> None:  # refused (exit 2) before anything is written
-                check_output(plan, spec.params, Path(out), mcap=spec.mcap,
+                estimate.check_output(plan, spec.params, Path(out), mcap=spec.mcap,
                              viz_rate_hz=spec.viz_rate_hz, say=progress is not False)
 
             def on_data(columns: tuple[str, ...], rows: Any) -> None:
@@ -402,5 +400,5 @@ class RunStore:
         if self.executor is None:
             return Done(fn, *args, **kwargs)
         if weight is not None and getattr(self.executor, "takes_weight", False):
-            kwargs["_weight"] = weight  # bws_mj.sweep.execute.TaskExecutor's own keyword
+            kwargs["_weight"] = weight  # bws_mj.sweep.tasks.TaskExecutor's own keyword
         return self.executor.submit(fn, *args, **kwargs)

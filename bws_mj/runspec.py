@@ -256,9 +256,10 @@ def _checked(origin: str, name: str, v: Any) -> Any:
     if bad_bool or not isinstance(v, types):
         raise RunSpecError(f"{origin}: field {name!r} is {json.dumps(v)}, of the wrong type; "
                            f"valid: {valid}")
-    if name in ("control_rate_hz", "log_rate_hz", "viz_rate_hz") and v is not None:
-        return float(v)
-    return v
+    value: Any = v  # a JSON number of Hz: held as a float
+    if name in ("control_rate_hz", "log_rate_hz", "viz_rate_hz") and value is not None:
+        return float(value)
+    return value
 
 
 def _params(origin: str, data: Any) -> ParamSet:

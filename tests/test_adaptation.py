@@ -11,6 +11,7 @@ import pytest
 
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from controllers import AdaptiveController, make_controller
 from tests.conftest import run_bws
 
@@ -96,10 +97,10 @@ def test_table1_paper_law_diverges_near_20_5_s_and_projection_holds_past_it():
     from bws_mj.scenarios import Scenario
 
     sc = Scenario("constant", "none", 22.0)
-    paper = simulate(ParamSet(), sc, "adaptive", progress=False).metrics
+    paper = simulate(RunSpec.of(ParamSet(), sc, "adaptive"), progress=False).metrics
     assert paper["ended"] == "diverged" and 20.0 < paper["simulated_s"] < 21.0
     p = _params(law="projection")
-    r = simulate(p, sc, "adaptive", progress=False)
+    r = simulate(RunSpec.of(p, sc, "adaptive"), progress=False)
     assert r.metrics["ended"] == "completed"
     lo, hi = p.adaptation.box(p.device.a_vector())
     est = np.column_stack([r.column(f"a_hat_{i}") for i in range(1, 9)])

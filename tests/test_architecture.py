@@ -36,11 +36,12 @@ LAYERS = {
     "bws_mj.mcap": (4, "records"),
     "bws_mj.render": (4, "records"),
     "bws_mj.htmlreport": (4, "records"),  # a report's Markdown as its HTML page
+    "bws_mj.rundesign": (4, "records"),  # the design check and the rate of a run
     "analysis": (5, "analysis"),
-    "bws_mj.commands": (6, "commands"),
-    "bws_mj.cli": (6, "commands"),
-    # Campaigns: a point is a set of `bws simulate` options, parsed by bws_mj.commands.common.
-    "bws_mj.sweep": (6, "commands"),
+    # Campaigns: a point is a RunSpec, made from its named options (bws_mj.sweep.options).
+    "bws_mj.sweep": (6, "sweep"),
+    "bws_mj.commands": (7, "commands"),
+    "bws_mj.cli": (7, "commands"),
 }
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from bws_mj.runspec import RunSpec
 from tests.conftest import run_bws
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,9 +170,9 @@ def test_a_long_run_without_a_terminal_prints_progress_lines(monkeypatch, capsys
     from bws_mj.params import load_params
     from bws_mj.scenarios import Scenario
 
-    simulate_module = importlib.import_module("bws_mj.loop.simulate")  # the module, not the function
-    monkeypatch.setattr(simulate_module, "PROGRESS_LINE_S", 0.0)  # "long": a line per chunk
-    simulate(load_params("rate_2khz"), Scenario("constant", "full", 1.0), "model-based")
+    chunks = importlib.import_module("bws_mj.loop.chunks")  # the progress of a run in chunks
+    monkeypatch.setattr(chunks, "PROGRESS_LINE_S", 0.0)  # "long": a line per chunk
+    simulate(RunSpec.of(load_params("rate_2khz"), Scenario("constant", "full", 1.0), "model-based"))
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.startswith("bws: model-based on lumped:")]
     assert len(lines) == 4  # 4 chunks of 0.25 s
@@ -292,8 +293,10 @@ def test_a_signal_while_the_loop_compiles_stops_the_run_after_that_chunk(monkeyp
 
     module = importlib.import_module("bws_mj.loop.simulate")  # the module, not the function
     monkeypatch.setattr(module, "run_compiled_chunk", signalled)
-    run = simulate(load_params("rate_2khz"), Scenario("constant", "full", 5.0), "model-based",
-                   progress=False)
+    run = simulate(
+        RunSpec.of(load_params("rate_2khz"), Scenario("constant", "full", 5.0), "model-based"),
+        progress=False,
+    )
     assert run.metrics["ended"] == "interrupted"
     assert len(calls) == 1 and run.metrics["simulated_s"] == 0.25  # stopped after that chunk
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from bws_mj import cli
+from bws_mj.runspec import RunSpec
 
 GOOD_TOML = "[device]\nrope_stiffness_n_per_m = 1.0e6\n"
 SPEC_OK = '[scenario]\nduration = 0.1\n[[axis]]\nname = "controller"\nvalues = ["model-based"]\n'
@@ -231,8 +232,10 @@ def mcaps(tmp_path_factory):
     from bws_mj.scenarios import Scenario
 
     d = tmp_path_factory.mktemp("mcaps")
-    run_and_save(load_params("rate_2khz"), Scenario("constant", "full", 1.0), "model-based",
-                 out=d / "run")
+    run_and_save(
+        RunSpec.of(load_params("rate_2khz"), Scenario("constant", "full", 1.0), "model-based"),
+        out=d / "run",
+    )
     data = (d / "run" / "run.mcap").read_bytes()
     (d / "cut.mcap").write_bytes(data[: len(data) // 2])
     bad = bytearray(data)

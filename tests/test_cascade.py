@@ -21,6 +21,7 @@ from bws_mj.params.cascade import (
     force_per_motor_angle,
 )
 from bws_mj.plants.lumped import state_space
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import kernel_cascade as kc
 from controllers.cascade import CascadeController
@@ -240,9 +241,12 @@ def test_anti_windup_holds_the_integral_while_clipped():
 
 def test_compiled_lumped_run_is_the_python_run(gs):
     sc = Scenario("constant", "partial", 0.5)
-    compiled = simulate(gs, sc, "cascade", progress=False)
-    python = simulate(gs, sc, cd.DelayedController(CascadeController(gs, 1.0 / RATE), 0),
-                      control_rate_hz=RATE, progress=False)
+    compiled = simulate(RunSpec.of(gs, sc, "cascade"), progress=False)
+    python = simulate(
+        RunSpec.of(gs, sc, cd.DelayedController(CascadeController(gs, 1.0 / RATE), 0),
+                   control_rate_hz=RATE),
+        progress=False,
+    )
     assert compiled.metrics["control_rate_hz"] == RATE
     np.testing.assert_array_equal(compiled["torque_Nm"], python["torque_Nm"])
     assert np.ptp(compiled["force_N"]) > 100.0
@@ -262,9 +266,11 @@ def test_mujoco_run_and_policy_are_the_same_arithmetic(gs):
         if ts.last():
             break
         force.append(env.physics.rope_force())
-    run = simulate(gs, Scenario("constant", "partial", T), "cascade", plant="mujoco",
-                   control_rate_hz=RATE, log_rate_hz=RATE, progress=False,
-                   plant_options={"torque_limit": True})
+    run = simulate(
+        RunSpec.of(gs, Scenario("constant", "partial", T), "cascade", plant="mujoco",
+                   control_rate_hz=RATE, log_rate_hz=RATE, plant_options={"torque_limit": True}),
+        progress=False,
+    )
     assert run.metrics["ended"] == "completed" and run.metrics["stable"]
     np.testing.assert_array_equal(np.array(force), run["force_N"])
     assert make_controller("cascade", gs, 1e-3).kernel() is not None

@@ -46,7 +46,7 @@ def test_quick_study_writes_the_table_the_runs_and_a_figure(tmp_path, capsys):
 
 
 def test_the_study_on_dask_equals_the_serial_study(tmp_path):
-    from bws_mj.sweep.execute import TaskExecutor
+    from bws_mj.sweep.tasks import TaskExecutor
 
     grid = replace(cs.QUICK, ropes=("tendon",), torso_noises_m=(1e-4,), duration_s=5.5)
     (tmp_path / "a").mkdir()

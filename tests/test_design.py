@@ -17,6 +17,7 @@ from bws_mj.commands.common import RATE_FROM_OPTION, check_design
 from bws_mj.errors import ParameterError
 from bws_mj.loop import simulate
 from bws_mj.params import DesignParams, ParamSet, load_params, shipped_gainsets
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers.registry import names
 
@@ -164,7 +165,7 @@ def test_bws_params_shows_the_design(capsys):
 def test_the_design_rate_is_the_default_of_a_run(tmp_path):
     p = load_params("rate_2khz")
     assert st.default_control_rate_hz(p) != p.design.control_rate_hz  # the old default was wrong
-    r = simulate(p, Scenario("constant", "full", 0.01), "model-based", progress=False)
+    r = simulate(RunSpec.of(p, Scenario("constant", "full", 0.01), "model-based"), progress=False)
     assert r.metrics["control_rate_hz"] == p.design.control_rate_hz
     out = tmp_path / "run"
     assert main(["simulate", "--params", "rate_2khz", "--duration", SHORT_S, "--no-mcap",
@@ -258,6 +259,9 @@ def test_every_gain_set_runs_stable_with_each_controller_it_names_at_its_default
     # judges; a run of each design controller without a rate must complete (lumped, 2 s).
     params = load_params(name)
     for controller in params.design.controllers:
-        run = simulate(params, Scenario("constant", "partial", 2.0), controller, progress=False)
+        run = simulate(
+            RunSpec.of(params, Scenario("constant", "partial", 2.0), controller),
+            progress=False,
+        )
         assert run.metrics["control_rate_hz"] == params.design.control_rate_hz
         assert run.metrics["stable"] and run.metrics["ended"] == "completed", (name, controller)

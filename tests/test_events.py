@@ -12,6 +12,7 @@ from bws_mj import mcap as M
 from bws_mj.mcap.events import ERROR, INFO, WARNING, RunEvents
 from bws_mj.params import ParamSet
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from bws_mj.signals import LOG_COLUMNS
 
@@ -116,8 +117,10 @@ def test_a_run_logs_its_events_at_the_crossings_of_its_logged_series(tmp_path):
 
     import jsonschema
 
-    r = run_and_save(P, Scenario("constant", "full", 1.1), "model-based", plant="lumped",
-                     out=tmp_path / "r", progress=False)
+    r = run_and_save(
+        RunSpec.of(P, Scenario("constant", "full", 1.1), "model-based", plant="lumped"),
+        out=tmp_path / "r", progress=False,
+    )
     path = tmp_path / "r" / "run.mcap"
     ts = M.read_timeseries(path)
     t, f, u = ts.column("t_s"), ts.column("force_N"), np.abs(ts.column("torque_Nm"))

@@ -10,6 +10,7 @@ import pytest
 from analysis.plotting import SERIES_STYLES, limit_y, pyplot, range_text
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import COMPENSATIONS, Scenario
 from controllers import CONTROLLERS
 from tests.figure_rules import figure_problems
@@ -22,7 +23,7 @@ DURATION_S = 2.5
 def runs():
     params = ParamSet()
     sc = {v: Scenario("constant", v, DURATION_S, window_start_s=1.5) for v in COMPENSATIONS}
-    return params, {(c, v): simulate(params, sc[v], c, progress=False)
+    return params, {(c, v): simulate(RunSpec.of(params, sc[v], c), progress=False)
                     for c in CONTROLLERS for v in COMPENSATIONS}
 
 

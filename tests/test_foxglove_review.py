@@ -23,6 +23,7 @@ import pytest
 from bws_mj import cli, mcap as M
 from bws_mj.params import ParamSet, load_params
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 PARAMS = ParamSet()
@@ -53,8 +54,11 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("review")
     out = {}
     for plant, ctl in (("mujoco", "model-based"), ("lumped", "adaptive")):
-        r = run_and_save(PARAMS, Scenario("sigmoid", "full", 0.4), ctl, plant=plant,
-                         out=root / plant, progress=False, viz_rate_hz=50.0)
+        r = run_and_save(
+            RunSpec.of(PARAMS, Scenario("sigmoid", "full", 0.4), ctl, plant=plant,
+                       viz_rate_hz=50.0),
+            out=root / plant, progress=False,
+        )
         assert r.metrics["ended"] == "completed"
         out[plant] = root / plant / "run.mcap"
     return out
@@ -360,8 +364,11 @@ def test_the_3d_scene_does_not_change_a_mujoco_run(tmp_path):
     params = load_params("rate_1khz")
     scenario = Scenario("sigmoid", "full", 1.0)
     runs = [
-        run_and_save(params, scenario, "force-integral", plant="mujoco", control_rate_hz=1000.0,
-                     out=tmp_path / str(mcap), mcap=mcap, progress=False, viz_rate_hz=200.0)
+        run_and_save(
+            RunSpec.of(params, scenario, "force-integral", plant="mujoco", control_rate_hz=1000.0,
+                       mcap=mcap, viz_rate_hz=200.0),
+            out=tmp_path / str(mcap), progress=False,
+        )
         for mcap in (False, True)
     ]
     np.testing.assert_array_equal(runs[0].data, runs[1].data)

@@ -11,6 +11,7 @@ from analysis import loop_margins as lm
 from analysis.drive_sim import simulate_drive
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import kernel_lqg as KL, make_controller
 from controllers.lqg import LqgController, design
@@ -86,8 +87,11 @@ def test_the_compiled_lumped_loop_runs_the_same_kernel():
 
     p = ParamSet().replace({"lqg": {"delay_periods": 0.0}, "design": {
         "controllers": ["lqg"], "control_rate_hz": RATE}})
-    run = simulate(p, Scenario("constant", "partial", 0.5), "lqg", control_rate_hz=RATE,
-                   log_rate_hz=RATE, progress=False)
+    run = simulate(
+        RunSpec.of(p, Scenario("constant", "partial", 0.5), "lqg", control_rate_hz=RATE,
+                   log_rate_hz=RATE),
+        progress=False,
+    )
     c = make_controller("lqg", p, 1 / RATE)
     ours = simulate_drive(p, c, RATE, delay_periods=0, duration_s=0.5, keep=True,
                           window_start_s=0.0)

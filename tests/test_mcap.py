@@ -19,6 +19,7 @@ from bws_mj.loop import LOG_COLUMNS, simulate
 from bws_mj.mcap import provenance, writer
 from bws_mj.params import ParamSet
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 PARAMS = ParamSet()
@@ -35,7 +36,10 @@ def _log_run(path, controller="adaptive", scenario=SHORT, **kw):
         argv=["bws", "simulate", "--out", "dir with space"],
         **kw,
     ) as logger:
-        result = simulate(PARAMS, scenario, controller, on_rows=logger.on_rows, progress=False)
+        result = simulate(
+            RunSpec.of(PARAMS, scenario, controller),
+            on_rows=logger.on_rows, progress=False,
+        )
         logger.finish(result)
     return result
 
@@ -115,7 +119,8 @@ def test_run_and_save_mcap_matches_timeseries_csv(tmp_path):
     from bws_mj.results import read_timeseries
 
     result = run_and_save(
-        PARAMS, SHORT, "model-based", out=tmp_path, argv=["bws", "test"], progress=False
+        RunSpec.of(PARAMS, SHORT, "model-based"),
+        out=tmp_path, argv=["bws", "test"], progress=False,
     )
     ts = M.read_timeseries(tmp_path / "run.mcap")
     csv = read_timeseries(tmp_path / "timeseries.csv")
@@ -314,12 +319,8 @@ def test_diverged_run_is_readable_and_says_so(tmp_path):
         path, params=PARAMS, scenario=SHORT, controller="model-based", plant="lumped", argv=[]
     ) as logger:
         result = simulate(
-            PARAMS,
-            SHORT,
-            "model-based",
-            control_rate_hz=150_000.0,
-            on_rows=logger.on_rows,
-            progress=False,
+            RunSpec.of(PARAMS, SHORT, "model-based", control_rate_hz=150_000.0),
+            on_rows=logger.on_rows, progress=False,
         )
         logger.finish(result)
     assert result.metrics["ended"] == "diverged"
@@ -530,7 +531,7 @@ def test_logged_channels_match_the_controllers_columns(tmp_path, name):
     with M.RunLogger(
         path, params=PARAMS, scenario=scen, controller=name, plant="lumped", argv=[]
     ) as logger:
-        result = simulate(PARAMS, scen, name, on_rows=logger.on_rows, progress=False)
+        result = simulate(RunSpec.of(PARAMS, scen, name), on_rows=logger.on_rows, progress=False)
         logger.finish(result)
     assert logger.adaptive is ctrl.adaptive
     ts = M.read_timeseries(path)

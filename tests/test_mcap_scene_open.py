@@ -139,11 +139,13 @@ def test_mujoco_compiled_in_another_thread_leaves_a_mujoco_run_unchanged():
     from bws_mj.loop import simulate
     from bws_mj.params import load_params
     from bws_mj.plants.mujoco import plant
+    from bws_mj.runspec import RunSpec
 
     params = load_params("rate_1khz")
     sc = Scenario("constant", "full", 2.0)
-    kw = {"plant": "mujoco", "control_rate_hz": 1000.0, "log_rate_hz": 1000.0, "progress": False}
-    alone = simulate(params, sc, "force-integral", **kw).data
+    spec = RunSpec.of(params, sc, "force-integral", plant="mujoco", control_rate_hz=1000.0,
+                      log_rate_hz=1000.0)
+    alone = simulate(spec, progress=False).data
     stop = threading.Event()
     compiles = [0]
 
@@ -159,7 +161,7 @@ def test_mujoco_compiled_in_another_thread_leaves_a_mujoco_run_unchanged():
         while compiles[0] == 0:  # compiling already when the run starts
             stop.wait(0.001)
         before = compiles[0]
-        beside = simulate(params, sc, "force-integral", **kw).data
+        beside = simulate(spec, progress=False).data
         during = compiles[0] - before
     finally:
         stop.set()

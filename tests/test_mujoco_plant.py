@@ -17,6 +17,7 @@ from bws_mj.params import ParamSet, load_params
 from bws_mj.plants.mujoco.effects import EFFECTS
 from bws_mj.plants.mujoco.kernels import gauss
 from bws_mj.plants.mujoco.plant import MujocoPlant, replay_pose, scene_model
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 P = ParamSet()
@@ -46,8 +47,11 @@ class PythonPath:
 
 
 def _run(plant, controller="model-based", scenario=SHORT, rate=RATE_HZ, **opts):
-    return simulate(P, scenario, controller, plant=plant, control_rate_hz=rate,
-                    log_rate_hz=50e3, progress=False, plant_options=opts or None)
+    return simulate(
+        RunSpec.of(P, scenario, controller, plant=plant, control_rate_hz=rate, log_rate_hz=50e3,
+                   plant_options=opts or None),
+        progress=False,
+    )
 
 
 GAINS_2KHZ = load_params("rate_2khz")  # the shipped 2 kHz gain set
@@ -71,8 +75,10 @@ def test_fast_path_equals_python_path(controller, params, opts, rate, duration):
     sc = Scenario("constant", "partial", duration)
     runs = []
     for plant in (MujocoPlant(params, 1 / rate, **opts), PythonPath(MujocoPlant(params, 1 / rate, **opts))):
-        runs.append(simulate(params, sc, controller, plant=plant, control_rate_hz=rate,
-                             log_rate_hz=50e3, progress=False))
+        runs.append(simulate(
+            RunSpec.of(params, sc, controller, plant=plant, control_rate_hz=rate, log_rate_hz=50e3),
+            progress=False,
+        ))
     fast, slow = runs
     assert fast.metrics["ended"] == slow.metrics["ended"] == "completed"
     assert fast.metrics["control_steps"] == slow.metrics["control_steps"]
@@ -213,10 +219,19 @@ def test_automatic_substeps_keep_agreement_at_2khz():
     """At 2 kHz one physics step per period is far off the exact lumped ZOH; the automatic
     substeps (h <= 50 us) bring it back."""
     sc = Scenario("constant", "partial", 2.0)
-    lp = simulate(GAINS_2KHZ, sc, "model-based", plant="lumped", control_rate_hz=2000, progress=False)
-    auto = simulate(GAINS_2KHZ, sc, "model-based", plant="mujoco", control_rate_hz=2000, progress=False)
-    one = simulate(GAINS_2KHZ, sc, "model-based", plant="mujoco", control_rate_hz=2000, progress=False,
-                   plant_options={"substeps": 1})
+    lp = simulate(
+        RunSpec.of(GAINS_2KHZ, sc, "model-based", plant="lumped", control_rate_hz=2000),
+        progress=False,
+    )
+    auto = simulate(
+        RunSpec.of(GAINS_2KHZ, sc, "model-based", plant="mujoco", control_rate_hz=2000),
+        progress=False,
+    )
+    one = simulate(
+        RunSpec.of(GAINS_2KHZ, sc, "model-based", plant="mujoco", control_rate_hz=2000,
+                   plant_options={"substeps": 1}),
+        progress=False,
+    )
     rms = lambda r: float(np.sqrt(np.mean((r["force_N"] - lp["force_N"]) ** 2)))
     assert rms(auto) <= 0.01 * 300.0
     assert rms(one) > 0.1 * 300.0

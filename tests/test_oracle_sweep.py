@@ -32,12 +32,14 @@ def base_points():
     return _points()
 
 
-def test_keys_are_the_canonical_hash_of_options_and_overrides(base_points):
+def test_keys_are_the_hash_of_the_points_run_description(base_points):
+    from bws_mj.sweep.point import point_spec
+
     for p in base_points:
-        text = json.dumps({"options": p.options, "overrides": p.overrides}, sort_keys=True,
-                          separators=(",", ":"), default=str)
-        assert p.key == hashlib.sha256(text.encode()).hexdigest()[:16]
-        assert p.options["seed"] == p.seed
+        spec = point_spec(p.to_dict())
+        text = json.dumps(spec.to_dict(), sort_keys=True, separators=(",", ":"))
+        assert p.key == hashlib.sha256(text.encode()).hexdigest()[:16] == spec.key()
+        assert p.options["seed"] == p.seed == spec.seed
     assert len({p.key for p in base_points}) == len(base_points) == 4
     assert [p.key for p in _points()] == [p.key for p in base_points]  # reproducible
 

@@ -22,6 +22,7 @@ from PIL import Image
 
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from tests.conftest import run_bws
 
@@ -76,7 +77,7 @@ def independent() -> dict[tuple[str, str], Any]:
     """Returns the six runs of Section 7 computed here, apart from the command."""
     params = ParamSet()
     return {
-        (c, v): simulate(params, Scenario("constant", v, DURATION_S), c, progress=False)
+        (c, v): simulate(RunSpec.of(params, Scenario("constant", v, DURATION_S), c), progress=False)
         for c in CONTROLLERS for v in VARIANTS
     }
 

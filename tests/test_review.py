@@ -17,6 +17,7 @@ import pytest
 from bws_mj import cli, mcap as M
 from bws_mj.params import load_params
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from bws_mj.signals import PULLEY_NAMES, ROPE_SECTION_NAMES
 
@@ -71,9 +72,11 @@ def sectioned(tmp_path_factory):
     """Returns (run.mcap, result) of a 0.7 s MuJoCo run of the sectioned rope on turning
     pulleys (sigmoid reference, 2 kHz, the 3D scene at 100 Hz)."""
     out = tmp_path_factory.mktemp("review") / "run"
-    r = run_and_save(G, Scenario("sigmoid", "full", 0.7), "force-integral", plant="mujoco",
-                     control_rate_hz=2000.0, out=out, plant_options=EFFECTS, progress=False,
-                     viz_rate_hz=100.0)
+    r = run_and_save(
+        RunSpec.of(G, Scenario("sigmoid", "full", 0.7), "force-integral", plant="mujoco",
+                   control_rate_hz=2000.0, plant_options=EFFECTS, viz_rate_hz=100.0),
+        out=out, progress=False,
+    )
     assert r.metrics["ended"] == "completed"
     return out / "run.mcap", r
 
@@ -252,8 +255,10 @@ def _attached_layout(path):
 def test_the_fitted_layout_of_a_lumped_adaptive_run_has_its_estimates_and_no_tensions(tmp_path):
     from bws_mj.params import ParamSet
 
-    r = run_and_save(ParamSet(), Scenario("constant", "full", 0.3), "adaptive", plant="lumped",
-                     out=tmp_path / "a", progress=False)
+    r = run_and_save(
+        RunSpec.of(ParamSet(), Scenario("constant", "full", 0.3), "adaptive", plant="lumped"),
+        out=tmp_path / "a", progress=False,
+    )
     assert r.metrics["ended"] == "completed"
     path = tmp_path / "a" / "run.mcap"
     assert cli.main(["layout", str(path), "--out", str(tmp_path / "l.json")]) == 0

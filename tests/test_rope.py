@@ -18,6 +18,7 @@ from bws_mj.params import ParamSet, load_params
 from bws_mj.plants.mujoco import kernels as K
 from bws_mj.plants.mujoco.model import ROPE_SPANS, ModelOptions, build_model
 from bws_mj.plants.mujoco.plant import MujocoPlant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from tests.conftest import run_bws
 
@@ -66,9 +67,11 @@ def test_closed_loop_equals_the_tendon():
     sc = Scenario("constant", "partial", 2.0)
     for ctl, gains in (("model-based", "rate_2khz"), ("adaptive", "adaptive_2khz")):
         g = load_params(gains)
-        a = simulate(g, sc, ctl, plant="mujoco", control_rate_hz=2000, progress=False)
-        b = simulate(g, sc, ctl, plant="mujoco", control_rate_hz=2000, progress=False,
-                     plant_options=dict(SECT))
+        a = simulate(RunSpec.of(g, sc, ctl, plant="mujoco", control_rate_hz=2000), progress=False)
+        b = simulate(
+            RunSpec.of(g, sc, ctl, plant="mujoco", control_rate_hz=2000, plant_options=dict(SECT)),
+            progress=False,
+        )
         assert a.metrics["ended"] == b.metrics["ended"] == "completed"
         rms = float(np.sqrt(np.mean((a["force_N"] - b["force_N"]) ** 2)))
         assert rms <= 1e-3 * g.reference.constant_force_n, (ctl, rms)

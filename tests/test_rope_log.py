@@ -18,6 +18,7 @@ from bws_mj.plants.mujoco.model import PULLEYS, ROPE_SECTIONS
 from bws_mj.plants.mujoco.plant import MujocoPlant
 from bws_mj.results import read_timeseries
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from bws_mj.signals import (
     PLANT_STATE,
@@ -75,13 +76,16 @@ def test_names_match_the_model_and_the_tendon_rope_logs_nothing_new():
     with pytest.raises(KeyError, match="unknown plant signal"):
         log_columns(False, ("rope_tension_N",))
     for plant in ("mujoco", "lumped"):
-        r = simulate(G, Scenario("constant", "none", 0.01), CTL, plant=plant,
-                     control_rate_hz=RATE, progress=False)
+        r = simulate(
+            RunSpec.of(G, Scenario("constant", "none", 0.01), CTL, plant=plant,
+                       control_rate_hz=RATE),
+            progress=False,
+        )
         assert r.columns == BASE_COLUMNS and r.data.shape[1] == len(BASE_COLUMNS)
 
 
 def test_compiled_rope_columns_equal_the_plants_own_state():
-    runs = [simulate(G, SC, CTL, plant=pl, control_rate_hz=RATE, progress=False)
+    runs = [simulate(RunSpec.of(G, SC, CTL, plant=pl, control_rate_hz=RATE), progress=False)
             for pl in (MujocoPlant(G, 1 / RATE, **PULLEY_OPTS),
                        PythonPath(MujocoPlant(G, 1 / RATE, **PULLEY_OPTS)))]
     fast, slow = runs
@@ -101,7 +105,7 @@ def test_compiled_rope_columns_equal_the_plants_own_state():
 
 def test_unstretched_length_grows_with_permanent_elongation():
     pl = MujocoPlant(G, 1 / RATE, rope="sectioned", permanent_elongation=True)
-    r = simulate(G, SC, CTL, plant=pl, control_rate_hz=RATE, progress=False)
+    r = simulate(RunSpec.of(G, SC, CTL, plant=pl, control_rate_hz=RATE), progress=False)
     assert r.columns == BASE_COLUMNS + TENSIONS + ("rope_unstretched_length_m",)
     lu = r["rope_unstretched_length_m"]
     assert lu[0] == pytest.approx(pl.pcfg[K.P_L0], rel=1e-15)
@@ -115,9 +119,11 @@ def test_unstretched_length_grows_with_permanent_elongation():
 
 
 def test_csv_and_mcap_carry_the_rope_state(tmp_path):
-    r = run_and_save(load_params("adaptive_2khz"), SC, "adaptive-force-integral", plant="mujoco",
-                     control_rate_hz=RATE, out=tmp_path / "run",
-                     plant_options=dict(PULLEY_OPTS), progress=False, viz_rate_hz=50.0)
+    r = run_and_save(
+        RunSpec.of(load_params("adaptive_2khz"), SC, "adaptive-force-integral", plant="mujoco",
+                   control_rate_hz=RATE, plant_options=dict(PULLEY_OPTS), viz_rate_hz=50.0),
+        out=tmp_path / "run", progress=False,
+    )
     assert r.metrics["ended"] == "completed"
     assert r.columns == LOG_COLUMNS + PLANT_STATE
     csv = read_timeseries(tmp_path / "run" / "timeseries.csv")
@@ -146,8 +152,11 @@ def test_csv_and_mcap_carry_the_rope_state(tmp_path):
 
 
 def test_tendon_run_files_have_no_rope_channel(tmp_path):
-    r = run_and_save(G, Scenario("constant", "none", 0.05), CTL, plant="mujoco",
-                     control_rate_hz=RATE, out=tmp_path / "run", progress=False, viz_rate_hz=50.0)
+    r = run_and_save(
+        RunSpec.of(G, Scenario("constant", "none", 0.05), CTL, plant="mujoco", control_rate_hz=RATE,
+                   viz_rate_hz=50.0),
+        out=tmp_path / "run", progress=False,
+    )
     assert tuple(read_timeseries(tmp_path / "run" / "timeseries.csv")) == BASE_COLUMNS == r.columns
     from mcap.reader import make_reader
 

@@ -22,6 +22,7 @@ from bws_mj.params import ParamSet, load_params
 from bws_mj.plants.mujoco import kernels as K, rope_nodes, rope_sections
 from bws_mj.plants.mujoco.model import ModelOptions, build_model
 from bws_mj.plants.mujoco.plant import MujocoPlant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from tests.conftest import run_bws
 
@@ -157,9 +158,12 @@ def test_mode_converges_with_the_segments():
 def _max_error(segments: int, ctl: str, gains: str) -> float:
     g = load_params(gains).replace({"rope": {"mass_segments": segments}})
     sc = Scenario("constant", "partial", 4.0, window_start_s=2.0)
-    r = simulate(g, sc, ctl, plant="mujoco", control_rate_hz=2000, progress=False,
-                 plant_options={**MASS, "pulley_inertia": True, "rope_damping": True,
-                                "substeps": 20})
+    r = simulate(
+        RunSpec.of(g, sc, ctl, plant="mujoco", control_rate_hz=2000,
+                   plant_options={**MASS, "pulley_inertia": True, "rope_damping": True,
+                                  "substeps": 20}),
+        progress=False,
+    )
     assert r.metrics["ended"] == "completed"
     return float(r.metrics["max_force_error_N"])
 
@@ -177,8 +181,11 @@ def test_halving_the_segments_changes_the_max_force_error_little(ctl, gains):
 def test_mass_off_is_the_sectioned_rope_and_the_mass_is_deterministic():
     sc = Scenario("constant", "partial", 0.5)
     g = load_params("rate_2khz_delay_robust")
-    runs = [simulate(g, sc, "force-integral", plant="mujoco", control_rate_hz=2000,
-                     progress=False, plant_options=opts)
+    runs = [simulate(
+        RunSpec.of(g, sc, "force-integral", plant="mujoco", control_rate_hz=2000,
+                   plant_options=opts),
+        progress=False,
+    )
             for opts in ({"rope": "sectioned"}, {"rope": "tendon"},
                          {**MASS, "rope_damping": True}, {**MASS, "rope_damping": True},
                          {"rope": "sectioned", "rope_damping": True})]

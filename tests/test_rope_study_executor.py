@@ -4,7 +4,7 @@ from analysis import rope_study as rs
 
 
 def test_the_rope_study_on_dask_equals_the_serial_study(tmp_path):
-    from bws_mj.sweep.execute import TaskExecutor
+    from bws_mj.sweep.tasks import TaskExecutor
 
     kw = {"gainsets": ("rate_5khz_rope",), "presets": ("polyester-6mm",), "duration_s": 1.0}
     (tmp_path / "a").mkdir()

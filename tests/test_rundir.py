@@ -19,6 +19,7 @@ from bws_mj.mcap import read_info
 from bws_mj.params import load_params
 from bws_mj.rundir import verify_manifest
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from tests.conftest import run_bws
 
@@ -106,8 +107,10 @@ def test_a_run_that_fails_is_moved_into_place_saying_error(tmp_path, old):
         raise RuntimeError("the renderer's worker died")
 
     with pytest.raises(RuntimeError, match="worker died"):
-        run_and_save(load_params("rate_2khz"), Scenario("constant", "full", 0.2), "model-based",
-                     out=out, after_run=boom, overwrite=old)
+        run_and_save(
+            RunSpec.of(load_params("rate_2khz"), Scenario("constant", "full", 0.2), "model-based"),
+            out=out, after_run=boom, overwrite=old,
+        )
     m = json.loads((out / "metrics.json").read_text())
     assert m["ended"] == "error" and m["stable"] is None
     assert m["message"] == "RuntimeError: the renderer's worker died"

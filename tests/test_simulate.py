@@ -12,6 +12,7 @@ from bws_mj.loop import BASE_COLUMNS, simulate
 from bws_mj.params import ParamSet
 from bws_mj.plants.lumped import LumpedPlant
 from bws_mj.results import read_timeseries
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from tests.conftest import run_bws
 
@@ -25,8 +26,10 @@ def test_default_rate_is_found_and_stable(params):
 
 
 def test_divergence_stops_early_with_rate_in_message(params):
-    r = simulate(params, Scenario("constant", "full", 5.0), "model-based", control_rate_hz=50e3,
-                 progress=False)
+    r = simulate(
+        RunSpec.of(params, Scenario("constant", "full", 5.0), "model-based", control_rate_hz=50e3),
+        progress=False,
+    )
     m = r.metrics
     assert m["stable"] is False and m["ended"] == "diverged"
     assert m["simulated_s"] < 0.1
@@ -37,9 +40,15 @@ def test_divergence_stops_early_with_rate_in_message(params):
 def test_compiled_loop_equals_python_loop(params):
     sc = Scenario("sigmoid", "partial", 0.02)
     rate = params.design.control_rate_hz
-    fast = simulate(params, sc, "adaptive", control_rate_hz=rate, progress=False, log_rate_hz=50e3)
-    slow = simulate(params, sc, "adaptive", plant=LumpedPlant(params.device, 1 / rate),
-                    control_rate_hz=rate, progress=False, log_rate_hz=50e3)
+    fast = simulate(
+        RunSpec.of(params, sc, "adaptive", control_rate_hz=rate, log_rate_hz=50e3),
+        progress=False,
+    )
+    slow = simulate(
+        RunSpec.of(params, sc, "adaptive", plant=LumpedPlant(params.device, 1 / rate),
+                   control_rate_hz=rate, log_rate_hz=50e3),
+        progress=False,
+    )
     assert fast.columns == slow.columns
     np.testing.assert_allclose(fast.data, slow.data, rtol=1e-9, atol=1e-9)
 
@@ -49,7 +58,7 @@ def test_sigmoid_window_and_metrics(params):
     w0, w1 = sc.evaluation_window(params)
     assert w0 == pytest.approx(4.0 + np.log(99) / 2.0)
     assert w1 == pytest.approx(16.0 - np.log(99) / 2.0)
-    r = simulate(params, sc, "model-based", progress=False)
+    r = simulate(RunSpec.of(params, sc, "model-based"), progress=False)
     m = r.metrics
     assert m["stable"]
     t, f, fr = r["t_s"], r["force_N"], r["force_ref_N"]

@@ -13,6 +13,7 @@ from bws_mj import stability as st
 from bws_mj.cli import main
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 FD_SCALES = np.array([1e-3, 1e-6, 1e-3, 1e-6, 1e-3])
@@ -65,8 +66,11 @@ def test_sampled_map_tends_to_the_continuous_loop(params):
 def test_table1_gains_are_reported_unstable_at_1khz(params):
     assert st.spectral_radius(params, "model-based", 1000.0) > 1.0
     assert not st.is_stable(params, "adaptive", 1000.0)
-    r = simulate(params, Scenario("constant", "full", 0.5), "model-based", control_rate_hz=1000.0,
-                 progress=False)
+    r = simulate(
+        RunSpec.of(params, Scenario("constant", "full", 0.5), "model-based",
+                   control_rate_hz=1000.0),
+        progress=False,
+    )
     assert r.metrics["stable"] is False
 
 

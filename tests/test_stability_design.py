@@ -9,6 +9,7 @@ from analysis import adaptive_safety as ads, gain_design as gd
 from analysis.lyapunov import lyapunov_series, summarize
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 
@@ -46,8 +47,11 @@ def test_disturbance_harmonics_of_eq_101():
 
 
 def test_lyapunov_terms_balance_and_show_where_the_proof_is_not_exact(params):
-    r = simulate(params, Scenario("constant", "partial", 0.4), "model-based",
-                 control_rate_hz=params.design.control_rate_hz, log_rate_hz=50e3, progress=False)
+    r = simulate(
+        RunSpec.of(params, Scenario("constant", "partial", 0.4), "model-based",
+                   control_rate_hz=params.design.control_rate_hz, log_rate_hz=50e3),
+        progress=False,
+    )
     s = lyapunov_series(r)
     sel = s["t_s"] > 0.05
     assert np.all(s["claimed_W"] <= 0.0)
@@ -56,15 +60,21 @@ def test_lyapunov_terms_balance_and_show_where_the_proof_is_not_exact(params):
     summ = summarize(s, after_s=0.05)
     assert summ["fraction_L_dot_positive"] > 0.1  # hidden torso terms push L up
     # With full compensation the proof's dropped cross term is as large as the claimed decrease.
-    rf = simulate(params, Scenario("constant", "full", 0.4), "model-based",
-                  control_rate_hz=params.design.control_rate_hz, log_rate_hz=50e3, progress=False)
+    rf = simulate(
+        RunSpec.of(params, Scenario("constant", "full", 0.4), "model-based",
+                   control_rate_hz=params.design.control_rate_hz, log_rate_hz=50e3),
+        progress=False,
+    )
     sf = summarize(lyapunov_series(rf), after_s=0.05)
     assert sf["max_cross_over_claimed"] > 0.5
 
 
 def test_adaptive_lyapunov_includes_the_estimate_term(params):
-    r = simulate(params, Scenario("constant", "full", 0.2), "adaptive",
-                 control_rate_hz=params.design.control_rate_hz, log_rate_hz=50e3, progress=False)
+    r = simulate(
+        RunSpec.of(params, Scenario("constant", "full", 0.2), "adaptive",
+                   control_rate_hz=params.design.control_rate_hz, log_rate_hz=50e3),
+        progress=False,
+    )
     s = lyapunov_series(r)
     assert np.all(s["L_J"] > s["L_s_J"])  # a~^T Gamma^-1 a~ > 0 with a_hat(0) = 0.5 a
     sel = s["t_s"] > 0.05
@@ -132,8 +142,11 @@ def test_delay_map_predicts_the_delayed_simulation(name, stable):
     assert (rho < 1.0) == stable
     dt = 1.0 / gs.control_rate_hz
     ctrl = st.build_controller(gs.controller_spec(), gs.params, dt)
-    r = simulate(gs.params, Scenario("constant", "partial", 6.0), ctrl,
-                 plant=_DelayedLumped(gs.params, dt), control_rate_hz=gs.control_rate_hz, progress=False)
+    r = simulate(
+        RunSpec.of(gs.params, Scenario("constant", "partial", 6.0), ctrl,
+                   plant=_DelayedLumped(gs.params, dt), control_rate_hz=gs.control_rate_hz),
+        progress=False,
+    )
     assert r.metrics["stable"] == stable
     if stable:
         assert r.metrics["max_force_error_N"] <= gd.MAX_ERROR_TARGET_N

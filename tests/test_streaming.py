@@ -20,6 +20,7 @@ from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
 from bws_mj.rundir import verify_manifest
 from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 simulate_mod = importlib.import_module("bws_mj.loop.simulate")
@@ -27,14 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 FILES = ("timeseries.csv", "run.mcap", "metrics.json", "manifest.json")
 
 
-def _pair(tmp_path, monkeypatch, **kw):
+def _pair(tmp_path, monkeypatch, *, params, scenario, controller, **kw):
     """Returns (kept, streamed) results of one run saved twice under --deterministic."""
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
     out = {}
+    spec = RunSpec.of(params, scenario, controller, **kw)
     for keep in (True, False):
         d = tmp_path / ("kept" if keep else "streamed") / "run"
-        out[keep] = (run_and_save(out=d, keep_data=keep, progress=False, argv=["bws", "t"],
-                                  **kw), d)
+        out[keep] = (run_and_save(spec, out=d, keep_data=keep, progress=False,
+                                  argv=["bws", "t"]), d)
     return out[True], out[False]
 
 
@@ -79,11 +81,14 @@ def test_the_chunk_buffers_give_the_rows_of_the_whole_log():
     """simulate(keep_data=False) hands on exactly the rows a kept log holds, batch by batch."""
     params = load_params("rate_2khz")
     got: list[np.ndarray] = []
-    r = simulate(params, Scenario(duration_s=2.0), "model-based", progress=False,
-                 keep_data=False, log_rate_hz=700.0,
-                 on_data=lambda cols, rows: got.append(rows.copy()))
-    kept = simulate(params, Scenario(duration_s=2.0), "model-based", progress=False,
-                    log_rate_hz=700.0)
+    r = simulate(
+        RunSpec.of(params, Scenario(duration_s=2.0), "model-based", log_rate_hz=700.0),
+        progress=False, keep_data=False, on_data=lambda cols, rows: got.append(rows.copy()),
+    )
+    kept = simulate(
+        RunSpec.of(params, Scenario(duration_s=2.0), "model-based", log_rate_hz=700.0),
+        progress=False,
+    )
     assert len(got) > 4 and r.n_rows == kept.n_rows
     assert np.array_equal(np.concatenate(got), kept.data)
     assert r.metrics == {**kept.metrics, "wall_time_s": r.metrics["wall_time_s"]}
@@ -135,7 +140,7 @@ def test_the_size_estimate_is_near_the_files_written(tmp_path, monkeypatch, case
         return orig(plan, *a, **k)
 
     monkeypatch.setattr(estimate, "check_output", spy)
-    run_and_save(params, scenario, out=out, progress=False, keep_data=False, **c)
+    run_and_save(RunSpec.of(params, scenario, **c), out=out, progress=False, keep_data=False)
     est = estimate.estimate(plans[0], params=params)
     csv = (out / "timeseries.csv").stat().st_size
     mcap = (out / "run.mcap").stat().st_size
@@ -217,12 +222,15 @@ def test_a_long_run_says_its_estimate(tmp_path, monkeypatch, capsys):
 def test_progress_lines_come_on_a_non_terminal_stderr(monkeypatch):
     """Without a terminal, a run says where it is every PROGRESS_LINE_S of wall time (a few
     seconds; shortened here so that a short run shows several)."""
-    assert 1.0 <= simulate_mod.PROGRESS_LINE_S <= 10.0
-    monkeypatch.setattr(simulate_mod, "PROGRESS_LINE_S", 0.02)
+    chunks = importlib.import_module("bws_mj.loop.chunks")  # the progress of a run in chunks
+    assert 1.0 <= chunks.PROGRESS_LINE_S <= 10.0
+    monkeypatch.setattr(chunks, "PROGRESS_LINE_S", 0.02)
     err = io.StringIO()
     monkeypatch.setattr(sys, "stderr", err)
-    simulate(ParamSet(), Scenario(duration_s=4.0), "model-based", progress=None, keep_data=False,
-             on_data=lambda cols, rows: __import__("time").sleep(0.01))
+    simulate(
+        RunSpec.of(ParamSet(), Scenario(duration_s=4.0), "model-based"),
+        progress=None, keep_data=False, on_data=lambda cols, rows: __import__("time").sleep(0.01),
+    )
     lines = [x for x in err.getvalue().splitlines() if "simulated (" in x]
     assert len(lines) >= 3, err.getvalue()
     # The first line may come before there is a rate (the first chunk pays the start).
@@ -240,10 +248,10 @@ def test_a_study_store_keeps_the_rows_that_fit(tmp_path):
 
     params = load_params("rate_2khz")
     store = RunStore(tmp_path / "study")
-    r = store.run(params, Scenario(duration_s=0.5), "model-based", name="kept")
+    r = store.run(RunSpec.of(params, Scenario(duration_s=0.5), "model-based"), name="kept")
     assert r.data_kept and len(r["force_N"]) == r.n_rows == 500
     small = params.replace({"limits": {"max_log_bytes": 1e4}})
-    r = store.run(small, Scenario(duration_s=0.5), "model-based", name="streamed")
+    r = store.run(RunSpec.of(small, Scenario(duration_s=0.5), "model-based"), name="streamed")
     assert not r.data_kept and r.n_rows == 500
     saved = json.loads((tmp_path / "study" / "002_streamed" / "metrics.json").read_text())
     assert saved["ended"] == "completed"

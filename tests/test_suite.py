@@ -14,6 +14,7 @@ from bws_mj.errors import ScenarioError
 from bws_mj.loop import simulate
 from bws_mj.loop.period import DIVERGE_ANGLE_RAD, DIVERGE_FORCE_N
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from bws_mj.signals import MEASUREMENT, REFERENCE
 from controllers import as_policy, make_controller
@@ -84,9 +85,11 @@ def test_model_based_policy_reproduces_the_loop(env_effects, loop_effects, seed)
                      effects=env_effects, seed=seed)
     force, last = _episode(env, suite.controller_policy(env, "model-based"))
     opts = dict(loop_effects, **({"seed": seed} if seed is not None else {}))
-    run = simulate(GAINS_2KHZ, Scenario("constant", "full", 2.0), "model-based", plant="mujoco",
-                   control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ, progress=False,
-                   plant_options=opts)
+    run = simulate(
+        RunSpec.of(GAINS_2KHZ, Scenario("constant", "full", 2.0), "model-based", plant="mujoco",
+                   control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ, plant_options=opts),
+        progress=False,
+    )
     assert run.metrics["ended"] == "completed" and last.discount == 1.0
     loop_force = run["force_N"]
     assert force.shape == loop_force.shape == (4000,)
@@ -101,9 +104,12 @@ def test_the_environment_observes_what_the_loop_measured():
                      seed=3, compensation="partial")
     seen, _ = _episode(env, suite.controller_policy(env),
                        record=lambda env: env.physics.measured_force())
-    run = simulate(GAINS_2KHZ, Scenario("constant", "partial", 0.5), "model-based", plant="mujoco",
-                   control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ, progress=False,
-                   plant_options={"force_noise": True, "torque_limit": True, "seed": 3})
+    run = simulate(
+        RunSpec.of(GAINS_2KHZ, Scenario("constant", "partial", 0.5), "model-based", plant="mujoco",
+                   control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ,
+                   plant_options={"force_noise": True, "torque_limit": True, "seed": 3}),
+        progress=False,
+    )
     np.testing.assert_array_equal(seen, run["force_measured_N"])
 
 
@@ -242,9 +248,12 @@ def test_reset_after_a_diverged_episode_starts_clean():
     assert last.step_type == StepType.LAST and last.discount == 0.0  # diverged, not timed out
     assert env.physics.invalid_state() is not None  # MuJoCo complained on the way
     # It ends where the loop ends the same run: the period whose divergence test fails.
-    run = simulate(table1, Scenario("constant", "full", 1.0), "model-based", plant="mujoco",
-                   control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ, progress=False,
-                   plant_options={**effects, "seed": 2})
+    run = simulate(
+        RunSpec.of(table1, Scenario("constant", "full", 1.0), "model-based", plant="mujoco",
+                   control_rate_hz=RATE_HZ, log_rate_hz=RATE_HZ,
+                   plant_options={**effects, "seed": 2}),
+        progress=False,
+    )
     assert run.metrics["ended"] == "diverged"
     assert env.physics.period_index == run.metrics["control_steps"] - 1 < 100
     again, _ = _episode(env, policy, record=lambda env: env.physics.measurement())

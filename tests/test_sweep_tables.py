@@ -15,7 +15,8 @@ import warnings
 import numpy as np
 import pytest
 
-from bws_mj.sweep.spec import OPTION_COLUMNS, campaign_from_dict, option_actions, option_parser
+from bws_mj.sweep.options import OPTIONS
+from bws_mj.sweep.spec import OPTION_COLUMNS, campaign_from_dict
 from bws_mj.sweep.table import Journal, open_campaign_dir, write_tables
 
 SPEC = {
@@ -77,10 +78,10 @@ def test_pandas_reads_the_table_with_units_and_the_campaign(tmp_path):
 
 
 def test_every_option_with_a_unit_has_a_column_named_with_it():
-    units = {"S": "_s", "HZ": "_hz"}
-    for name, action in option_actions(option_parser()).items():
-        if action.metavar in units:
-            assert OPTION_COLUMNS.get(name) == name + units[action.metavar], name
+    units = {"duration": "_s"}
+    for name, opt in OPTIONS.items():
+        if opt.kind == "rate":  # a number with a unit: seconds or Hz
+            assert OPTION_COLUMNS.get(name) == name + units.get(name, "_hz"), name
 
 
 def test_report_plots_are_whole_and_quiet(tmp_path, monkeypatch):

@@ -10,6 +10,7 @@ import pytest
 from analysis import validate as v
 from bws_mj.params import ParamSet
 from bws_mj.runner import RunStore
+from bws_mj.runspec import RunSpec
 from tests.conftest import run_bws
 
 
@@ -87,15 +88,15 @@ def test_run_store_numbers_named_runs_and_saves_nothing_without_root(tmp_path):
     params = ParamSet()
     sc = Scenario("constant", "full", 0.01)
     store = RunStore(tmp_path / "runs", mcap=False)
-    a = store.run(params, sc, "model-based", control_rate_hz=1e4, name="first (a/b)")
-    store.run(params, sc, "model-based", control_rate_hz=1e4)  # no name: not saved
-    store.run(params, sc, "model-based", control_rate_hz=1e4, name="second")
+    a = store.run(RunSpec.of(params, sc, "model-based", control_rate_hz=1e4), name="first (a/b)")
+    store.run(RunSpec.of(params, sc, "model-based", control_rate_hz=1e4))  # no name: not saved
+    store.run(RunSpec.of(params, sc, "model-based", control_rate_hz=1e4), name="second")
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["001_first__a_b_", "002_second"]
     saved = json.loads((tmp_path / "runs" / "001_first__a_b_" / "metrics.json").read_text())
     assert saved["max_force_error_N"] == a.metrics["max_force_error_N"]
     assert not (tmp_path / "runs" / "002_second" / "run.mcap").exists()
     unsaved = RunStore(None)
-    unsaved.run(params, sc, "model-based", control_rate_hz=1e4, name="ignored")
+    unsaved.run(RunSpec.of(params, sc, "model-based", control_rate_hz=1e4), name="ignored")
     assert unsaved.count == 0 and store.count == 2
 
 
@@ -121,7 +122,7 @@ def _saved(root):
 def test_studies_on_a_two_worker_local_cluster_equal_the_serial_ones(tmp_path):
     """The runs of the closed-loop grid and an envelope, made on Dask (as `bws validate`
     makes them), give the same numbers, folders and checks as made one after another."""
-    from bws_mj.sweep.execute import TaskExecutor
+    from bws_mj.sweep.tasks import TaskExecutor
 
     params = ParamSet()
     only = [("constant", "model-based", "full"), ("sigmoid", "adaptive", "partial")]
@@ -150,14 +151,17 @@ def test_a_signal_stops_the_study_executor_with_every_run_folder_whole(tmp_path)
 
     from bws_mj.rundir import verify_manifest
     from bws_mj.scenarios import Scenario
-    from bws_mj.sweep.execute import TaskExecutor
+    from bws_mj.sweep.tasks import TaskExecutor
 
     params = ParamSet()
     sc = Scenario("constant", "full", 0.5)
     root = tmp_path / "runs"
     with pytest.raises(KeyboardInterrupt), TaskExecutor(workers=2, progress=False) as ex:
         store = RunStore(root, mcap=False, executor=ex)
-        handles = [store.submit(params, sc, "model-based", control_rate_hz=2e4, name=f"r{i}")
+        handles = [store.submit(
+            RunSpec.of(params, sc, "model-based", control_rate_hz=2e4),
+            name=f"r{i}",
+        )
                    for i in range(8)]
         os.kill(os.getpid(), signal.SIGINT)  # only recorded: no new run starts
         for h in handles:
@@ -174,7 +178,7 @@ def test_open_loop_split_into_tasks_on_two_workers_equals_the_serial_study():
     sine-dwell frequency, torso with the motor held), and gives the same checks and series,
     bit for bit, as made here one after another."""
     from analysis.validate.open_loop import dwell_frequencies_hz, submit_open_loop
-    from bws_mj.sweep.execute import TaskExecutor
+    from bws_mj.sweep.tasks import TaskExecutor
 
     params = ParamSet()
     serial = v.open_loop(params, params, v.mujoco_factory, {}, quick=True)

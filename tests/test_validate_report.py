@@ -20,6 +20,7 @@ import pytest
 
 from analysis.validate.common import Check
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from tests.figure_rules import figure_problems
 
 
@@ -177,7 +178,10 @@ def test_a_mujoco_warning_names_its_run(monkeypatch, capsys):
         return real(label)
 
     monkeypatch.setattr(runlabel, "running", spy)
-    simulate(ParamSet(), Scenario("constant", "none", 0.01), "model-based", progress=False)
+    simulate(
+        RunSpec.of(ParamSet(), Scenario("constant", "none", 0.01), "model-based"),
+        progress=False,
+    )
     assert seen == ["model-based on lumped, constant reference, no compensation, 0.01 s"]
 
 
@@ -191,8 +195,10 @@ def test_closed_loop_overlays_keep_the_figure_rules():
     runs = {}
     for ref in ("constant", "sigmoid"):
         for comp in ("full", "none"):
-            r = simulate(params, Scenario(ref, comp, 0.2), "model-based", control_rate_hz=20e3,
-                         progress=False)
+            r = simulate(
+                RunSpec.of(params, Scenario(ref, comp, 0.2), "model-based", control_rate_hz=20e3),
+                progress=False,
+            )
             runs[(ref, "model-based", comp)] = (r, r)  # the two plants agree exactly here
     rec = Recorder()
     plot_closed_loop(rec, runs)

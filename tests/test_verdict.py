@@ -15,6 +15,7 @@ from bws_mj import cli
 from bws_mj.loop import simulate
 from bws_mj.loop.verdict import error_budget_n, verdict_line
 from bws_mj.params import VerdictParams, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 HOSTILE = ["--plant", "mujoco", "--params", "rate_2khz", "--controller", "model-based",
@@ -52,8 +53,10 @@ def test_the_figures_agree_with_the_time_series():
     """Slack stretch, slack total and the torque share recounted from the logged rows (the
     log at the control rate: one row per period)."""
     p = load_params("rate_1khz")
-    r = simulate(p, Scenario("sigmoid", "none", 3.0), "force-integral", log_rate_hz=1000.0,
-                 progress=False)
+    r = simulate(
+        RunSpec.of(p, Scenario("sigmoid", "none", 3.0), "force-integral", log_rate_hz=1000.0),
+        progress=False,
+    )
     m = r.metrics
     t, f, u = r["t_s"], r["force_N"], r["torque_Nm"]
     after = t >= p.verdict.start_s
@@ -81,8 +84,10 @@ def test_the_figures_agree_with_the_time_series():
 def test_the_error_budget_decides_degraded(budget, verdict):
     p = load_params("rate_2khz").replace({"verdict": {"error_budget_n": budget,
                                                       "error_budget_fraction": 1e-4}})
-    r = simulate(p, Scenario("constant", "partial", 0.6, window_start_s=0.2), "model-based",
-                 progress=False)
+    r = simulate(
+        RunSpec.of(p, Scenario("constant", "partial", 0.6, window_start_s=0.2), "model-based"),
+        progress=False,
+    )
     m = r.metrics
     assert 1.0 < m["max_force_error_N"] < 100.0  # partial compensation: a few N
     assert m["error_budget_N"] == pytest.approx(max(budget, 1e-4 * 300.0))
@@ -104,8 +109,10 @@ def test_estimates_pinned_on_their_bound_make_the_run_degraded():
     tight = p.replace({"adaptation": {"box_low_ratio": 1.0, "box_high_ratio": 1.0,
                                       "initial_estimate_ratio": 1.0, "law": "projection"},
                        "design": p.to_dict()["design"]})
-    m = simulate(tight, Scenario("constant", "partial", 0.5), "adaptive-force-integral",
-                 progress=False).metrics
+    m = simulate(
+        RunSpec.of(tight, Scenario("constant", "partial", 0.5), "adaptive-force-integral"),
+        progress=False,
+    ).metrics
     assert m["estimates_on_bound_share"] == pytest.approx(1.0)
     assert m["verdict"] == "degraded"
     assert [c["check"] for c in m["verdict_checks"]] == ["estimates_on_bound"]

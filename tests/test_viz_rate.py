@@ -12,6 +12,7 @@ import pytest
 from bws_mj import cli, mcap as M
 from bws_mj.params import ParamSet
 from bws_mj.runner import Done, RunStore
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 SHORT = Scenario("constant", "full", 0.3)
@@ -85,11 +86,11 @@ class _Inline:
 @pytest.mark.parametrize("executor", [None, _Inline()], ids=["here", "as-a-job"])
 def test_a_run_store_saves_its_runs_with_its_viz_rate(tmp_path, executor):
     store = RunStore(tmp_path, executor=executor, viz_rate_hz=20.0)
-    store.submit(ParamSet(), SHORT, "model-based", make_plant="mujoco", name="a").result()
+    store.submit(RunSpec.of(ParamSet(), SHORT, "model-based", plant="mujoco"), name="a").result()
     times = _transform_times(tmp_path / "001_a" / "run.mcap")
     assert len(times) == 6  # 0.3 s at 20 Hz: instants 0 ... 5
     default = RunStore(tmp_path / "d")
-    default.run(ParamSet(), SHORT, "model-based", plant="mujoco", name="a")
+    default.run(RunSpec.of(ParamSet(), SHORT, "model-based", plant="mujoco"), name="a")
     assert len(_transform_times(tmp_path / "d" / "001_a" / "run.mcap")) == round(0.3 * M.VIZ_RATE_HZ)
 
 

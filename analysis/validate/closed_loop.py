@@ -19,6 +19,7 @@ from analysis.validate.common import Check, EulerLumpedPlant, PlantFactory, rms,
 from bws_mj.loop import RunResult
 from bws_mj.params import ParamSet
 from bws_mj.runner import RunStore
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import COMPENSATIONS, REFERENCES, Scenario, compensation_text
 from controllers import CONTROLLERS, make_controller
 
@@ -190,12 +191,9 @@ def integrator_check(
         sc = Scenario(ref, comp, min(lum.scenario.duration_s, t_div + 1.0))
         dt = 1.0 / rate_hz
         handle = store.submit(
-            params,
-            sc,
-            partial(make_controller, ctrl, params, dt),
+            RunSpec.of(params, sc, control_rate_hz=rate_hz, log_rate_hz=1000.0),
+            make_controller=partial(make_controller, ctrl, params, dt),
             make_plant=partial(EulerLumpedPlant, params.device, dt),
-            control_rate_hz=rate_hz,
-            log_rate_hz=1000.0,
         )
         todo.append((ref, ctrl, comp, t_div, lum, handle))
     rows = []

@@ -18,6 +18,7 @@ import numpy as np
 from bws_mj.params import DeviceParams, ParamSet, load_params
 from bws_mj.plants.lumped import LumpedPlant, state_space, static_equilibrium
 from bws_mj.runner import RunStore
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from bws_mj.signals import CONTROL_OUT, MEASUREMENT
 from controllers import Controller
@@ -186,21 +187,15 @@ def submit_pair(
     """
     dt = 1.0 / rate_hz
     lum = store.submit(
-        params,
-        scenario,
-        partial(make_controller, params, dt),
+        RunSpec.of(params, scenario, control_rate_hz=rate_hz, log_rate_hz=log_rate_hz),
+        make_controller=partial(make_controller, params, dt),
         make_plant=partial(lumped_factory, params, dt),
-        control_rate_hz=rate_hz,
-        log_rate_hz=log_rate_hz,
         name=None if name is None else f"{name}_lumped",
     )
     oth = store.submit(
-        params,
-        scenario,
-        partial(make_controller, params, dt),
+        RunSpec.of(params, scenario, control_rate_hz=rate_hz, log_rate_hz=log_rate_hz),
+        make_controller=partial(make_controller, params, dt),
         make_plant=partial(make_plant, mj_params, dt, **options),
-        control_rate_hz=rate_hz,
-        log_rate_hz=log_rate_hz,
         name=None if name is None else f"{name}_mujoco",
     )
     return lum, oth

@@ -13,6 +13,7 @@ from analysis.validate.common import LUMPED_ASSUMPTIONS, PlantFactory, lumped_fa
 from bws_mj.loop import RunResult
 from bws_mj.params import ParamSet
 from bws_mj.runner import RunStore
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import CONTROLLERS, make_controller
 
@@ -151,12 +152,9 @@ def submit_effects(
 
     def run(ctrl: str, plant: Any, name: str) -> Any:
         return store.submit(
-            params,
-            sc,
-            partial(make_controller, ctrl, params, dt),
+            RunSpec.of(params, sc, control_rate_hz=rate_hz, log_rate_hz=LOG_RATE_HZ),
+            make_controller=partial(make_controller, ctrl, params, dt),
             make_plant=plant,
-            control_rate_hz=rate_hz,
-            log_rate_hz=LOG_RATE_HZ,
             name=f"effects_{rate_hz:g}Hz_{ctrl}_{name}",
         )
 

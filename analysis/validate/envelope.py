@@ -16,6 +16,7 @@ from analysis.report import Figures, table
 from analysis.validate.common import PlantFactory, lumped_factory
 from bws_mj.params import ParamSet
 from bws_mj.runner import RunStore
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import make_controller
 
@@ -88,21 +89,15 @@ def submit_envelope(
             sc = Scenario("constant", COMPENSATION, dur, window_start_s=w0)
             tag = f"envelope_{name}_{100 * a:.1f}cm_{f:g}Hz"
             lum = store.submit(
-                p,
-                sc,
-                partial(make_controller, controller, p, dt),
+                RunSpec.of(p, sc, control_rate_hz=rate_hz, log_rate_hz=LOG_RATE_HZ),
+                make_controller=partial(make_controller, controller, p, dt),
                 make_plant=partial(lumped_factory, p, dt),
-                control_rate_hz=rate_hz,
-                log_rate_hz=LOG_RATE_HZ,
                 name=f"{tag}_lumped",
             )
             mj = store.submit(
-                p,
-                sc,
-                partial(make_controller, controller, p, dt),
+                RunSpec.of(p, sc, control_rate_hz=rate_hz, log_rate_hz=LOG_RATE_HZ),
+                make_controller=partial(make_controller, controller, p, dt),
                 make_plant=partial(make_plant, p, dt, seed=seed, **effects),
-                control_rate_hz=rate_hz,
-                log_rate_hz=LOG_RATE_HZ,
                 name=f"{tag}_mujoco",
             )
             cells.append((float(a), float(f), lum, mj))

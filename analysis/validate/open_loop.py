@@ -28,6 +28,7 @@ from analysis.validate.common import (
 from bws_mj.params import ParamSet
 from bws_mj.plants.lumped import state_space
 from bws_mj.runner import RunStore
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: Control rate [Hz] of the torque step and the torso test, and their log rate [Hz].
@@ -248,12 +249,11 @@ def _dwell(params: ParamSet, mj_params: ParamSet, make_plant: PlantFactory,
     def prog_f(t):
         return pre_torque + amp * _fade_in(t, settle_s) * math.sin(2 * math.pi * f * t)
     run = RunStore(None).run(
-        still_mj,
-        Scenario("constant", "none", dur),
-        TorqueProgram(still_mj, 1 / rate_f, prog_f),
-        plant=Pretensioned(make_plant(still_mj, 1 / rate_f, **options), pre_torque, still_mj),
-        control_rate_hz=rate_f,
-        log_rate_hz=rate_f,
+        RunSpec.of(still_mj, Scenario("constant", "none", dur),
+                   TorqueProgram(still_mj, 1 / rate_f, prog_f),
+                   plant=Pretensioned(make_plant(still_mj, 1 / rate_f, **options), pre_torque,
+                                      still_mj),
+                   control_rate_hz=rate_f, log_rate_hz=rate_f),
     )
     t, F = run["t_s"], run["force_N"]
     sel = t >= dur - periods / f
@@ -315,7 +315,8 @@ def _force_difference(
     unsaved = RunStore(None)
     lum, oth = (
         unsaved.run(
-            p, sc, make_program(p), plant=plant, control_rate_hz=RATE_HZ, log_rate_hz=LOG_RATE_HZ
+            RunSpec.of(p, sc, make_program(p), plant=plant, control_rate_hz=RATE_HZ,
+                       log_rate_hz=LOG_RATE_HZ),
         )
         for p, plant in zip(params, plants)
     )

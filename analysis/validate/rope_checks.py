@@ -13,6 +13,7 @@ from analysis.report import table, verdict_cell
 from bws_mj import stability as st
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet, load_params
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: The rope models of the gain-set check: the tendon rope (the lumped rope's assumptions),
@@ -50,8 +51,11 @@ def _run(params: ParamSet, controller: str, rate_hz: float, opts: dict[str, Any]
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     plant = MujocoPlant(params, 1.0 / rate_hz, **opts)  # the plant's own parameters
-    res = simulate(controller_params or params, _scenario(quick), controller, plant=plant,
-                   control_rate_hz=rate_hz, progress=False)
+    res = simulate(
+        RunSpec.of(controller_params or params, _scenario(quick), controller, plant=plant,
+                   control_rate_hz=rate_hz),
+        progress=False,
+    )
     m = res.metrics
     ok = m["ended"] == "completed" and m.get("max_force_error_N") is not None
     return {"stable": bool(ok and m["max_force_error_N"] < params.reference.constant_force_n),

@@ -9,13 +9,25 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bws_mj.errors import ParameterError, ScenarioError
-from bws_mj.params import ParamSet, load_params
+from bws_mj.errors import ScenarioError
+from bws_mj.params import ParamSet
+from bws_mj.rundesign import (  # noqa: F401 - the design checks, as the commands import them
+    RATE_COMPUTED,
+    RATE_FROM_DESIGN,
+    RATE_FROM_OPTION,
+    RunDesign,
+    check_adaptive,
+    check_design,
+    check_rate,
+    design_for_run,
+    known_controllers,
+    params_label,
+    resolve_control_rate,
+    resolve_run,
+)
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import ALL_REFERENCES, COMPENSATIONS, Scenario
 from controllers import ALL_CONTROLLERS
@@ -159,28 +171,13 @@ def scenario_from_args(args: argparse.Namespace, *,
     the control rate: ``args.control_rate`` becomes the rate the run uses, and
     ``args.run_design`` (a :class:`RunDesign`) says why, for the run's metrics.
     """
-    params = load_params(args.params)
-    if overrides:
-        params = params.replace(overrides)
-    law = getattr(args, "adaptation", None)
-    if law is not None:
-        check_adaptive(args.controller, "--adaptation")
-    if law is not None:  # the design (gains, rate) stays: the law changes no frozen margin
-        params = params.replace({"adaptation": {"law": law}, "design": params.to_dict()["design"]})
-    preset = getattr(args, "rope_preset", None)
-    if preset is not None:
-        if args.plant != "mujoco" and preset != "table1":
-            raise ScenarioError(
-                f"--rope-preset {preset} applies to --plant mujoco --rope sectioned only; the "
-                f"{args.plant} plant's rope is Table 1's k_l; valid: add --plant mujoco --rope "
-                "sectioned, or drop it"
-            )
-        params = params.replace({"rope": {"preset": preset}})
-    scenario = Scenario(args.reference, args.compensation, args.duration)
-    args.run_design = design_for_run(
-        params, (args.controller,), name=params_label(args.params),
-        control_rate_hz=args.control_rate, force=args.force, force_rate=run_unstable,
-    )
+    params, scenario, args.run_design = resolve_run(
+        args.params, controller=args.controller, plant=args.plant,
+        reference=args.reference, compensation=args.compensation, duration_s=args.duration,
+        control_rate_hz=args.control_rate, force=args.force,
+        adaptation=getattr(args, "adaptation", None),
+        rope_preset=getattr(args, "rope_preset", None), overrides=overrides,
+        run_unstable=run_unstable)
     args.control_rate = args.run_design.control_rate_hz
     return params, scenario
 
@@ -234,166 +231,12 @@ def control_rate_help() -> str:
     )
 
 
-#: Why a run uses the rate it uses (metrics "control_rate_source").
-RATE_FROM_OPTION = "given (--control-rate)"
-RATE_FROM_DESIGN = "the design rate of {name} ([design] control_rate_hz)"
-RATE_COMPUTED = (
-    "computed from the gains ({name} states no design rate): a round rate >= 2x the minimum "
-    "stable one (bws_mj.stability.default_control_rate_hz)"
-)
-
-
-@dataclass(frozen=True)
-class RunDesign:
-    """Returns the control rate [Hz] a command runs at, why, and whether --force overrode
-    the gains' design (the controller is not one they were designed for)."""
-
-    control_rate_hz: float
-    control_rate_source: str
-    design_overridden: bool = False
-
-    def metrics(self) -> dict[str, Any]:
-        """Returns the entries a run's metrics (or a report) records about its design."""
-        return {"control_rate_source": self.control_rate_source,
-                "design_overridden": self.design_overridden}
-
-
 def add_force_arg(p: argparse.ArgumentParser) -> None:
     """Adds --force: run a controller the gains were not designed for."""
     p.add_argument("--force", action="store_true",
                    help="run even where --controller is not one the gains were designed for "
                         "([design] controller of --params); the run records "
                         "design_overridden: true")
-
-
-def params_label(params_arg: str | Path | None) -> str:
-    """Returns how messages name the parameters of --params (a gain set name or a file)."""
-    return "the Table 1 parameters" if params_arg is None else f"gain set {str(params_arg)!r}"
-
-
-def check_adaptive(controller: str, option: str) -> None:
-    """Refuses (exit 2) ``option`` for a controller that does not adapt (it would be ignored,
-    and the run would record a law it never ran)."""
-    from controllers.registry import controller_class, names
-
-    if controller_class(controller).adaptive:
-        return
-    adaptive = [n for n in names() if controller_class(n).adaptive]
-    raise ScenarioError(
-        f"{option} sets the law of an adaptive controller; --controller {controller} does not "
-        f"adapt, so it would be ignored; valid: --controller {' or '.join(adaptive)}, or drop "
-        f"{option}"
-    )
-
-
-def known_controllers() -> tuple[str, ...]:
-    """Returns the names of the registered controllers (controllers.registry)."""
-    from controllers.registry import names
-
-    return tuple(names())
-
-
-def check_design(params: ParamSet, controllers: Sequence[str], *, name: str,
-                 force: bool = False) -> bool:
-    """Returns True where ``force`` runs a controller the gains were not designed for.
-
-    Raises ParameterError (exit 2) when design.controllers names an unknown controller, or,
-    without ``force``, when one of ``controllers`` is not in it (an empty list allows any).
-    The message names the parameters (``name``), their design controllers and rate, and
-    --force.
-    """
-    design = params.design
-    known = known_controllers()
-    unknown = [c for c in design.controllers if c not in known]
-    if unknown:
-        raise ParameterError(
-            f"{name}: [design] controller names {', '.join(unknown)}, not a controller; "
-            f"valid: {', '.join(known)}"
-        )
-    outside = [c for c in controllers if not design.allows(c)]
-    if not outside:
-        return False
-    if force:
-        return True
-    rate = (f"{design.control_rate_hz:g} Hz" if design.control_rate_hz > 0
-            else "a rate computed from the gains")
-    raise ParameterError(
-        f"{name} was designed for --controller {' or '.join(design.controllers)} at {rate} "
-        f"([design] of --params), not for {' or '.join(outside)}; use --controller "
-        f"{design.controllers[0]}, or pass --force to run it anyway (the run records "
-        f"design_overridden: true)"
-    )
-
-
-def resolve_control_rate(params: ParamSet, controller: str, control_rate_hz: float | None, *,
-                         name: str) -> tuple[float, str]:
-    """Returns the control rate [Hz] of a run and why: the given one, else the default of
-    :func:`bws_mj.loop.default_rate_hz` (the design rate, or one computed from the gains)."""
-    if control_rate_hz is not None:
-        return float(control_rate_hz), RATE_FROM_OPTION
-    from bws_mj.loop import default_rate_hz
-
-    source = RATE_FROM_DESIGN if params.design.control_rate_hz > 0 else RATE_COMPUTED
-    return float(default_rate_hz(params, controller)), source.format(name=name)
-
-
-def design_for_run(params: ParamSet, controllers: Sequence[str], *, name: str,
-                   control_rate_hz: float | None, force: bool = False,
-                   check_stable: bool = True, force_rate: bool = False) -> RunDesign:
-    """Returns the :class:`RunDesign` of a run of ``controllers`` (the first sets the
-    computed rate) after :func:`check_design` and, for a rate given or the design's own,
-    :func:`check_rate`
-    (unless ``check_stable`` is False: ``bws stability`` reports unstable rates; ``force_rate``
-    runs an unstable rate, recorded, without ``force`` for the design); errors exit 2."""
-    overridden = check_design(params, controllers, name=name, force=force)
-    if control_rate_hz is not None:
-        params.limits.check_control_rate(control_rate_hz)
-    elif params.design.control_rate_hz > 0:
-        params.limits.check_control_rate(params.design.control_rate_hz,
-                                         f"{name}: [design] control_rate_hz")
-    rate, source = resolve_control_rate(params, controllers[0], control_rate_hz, name=name)
-    # The design's own rate is checked too: a [design] table may name a rate (or a
-    # controller) its gains are not stable at; a computed rate is stable by construction.
-    # A campaign point (force_rate) runs the design rate whatever it is: not analysed there.
-    at_design = params.design.control_rate_hz > 0 and not force_rate
-    if check_stable and (control_rate_hz is not None or at_design):
-        from bws_mj.interrupts import signals_held
-
-        # Held off while the analysis runs: numba's compiler calls back into Python through
-        # ctypes, where a KeyboardInterrupt would print as a traceback and be dropped.
-        with signals_held():
-            overridden = check_rate(params, controllers, rate, name=name,
-                                    force=force or force_rate,
-                                    what=("--control-rate" if control_rate_hz is not None
-                                          else "[design] control_rate_hz")) or overridden
-    return RunDesign(rate, source, overridden)
-
-
-def check_rate(params: ParamSet, controllers: Sequence[str], rate_hz: float, *, name: str,
-               force: bool = False, what: str = "--control-rate") -> bool:
-    """Returns True where ``force`` runs a controller at a rate where its sampled loop is
-    unstable (bws_mj.stability, the adaptive laws with their estimates frozen at a_hat(0));
-    without ``force`` that is an error (exit 2) naming the minimum stable rate."""
-    from bws_mj import stability as st
-
-    for c in controllers:
-        if c not in st.ANALYSABLE or st.spectral_radius(params, c, rate_hz) < 1.0:
-            continue
-        if force:
-            return True
-        try:
-            need = f"at least {st.minimum_stable_rate_hz(params, c):.6g} Hz"
-        except Exception:  # noqa: BLE001 - no stable rate in the searched range
-            need = f"a rate in {st.RATE_SEARCH_HZ[0]:g}..{st.RATE_SEARCH_HZ[1]:g} Hz: none is stable"
-        fix = ("" if what == "--control-rate" else
-               "; the [design] table of the parameters does not hold for these gains: give "
-               "a stable --control-rate or correct [design]")
-        raise ParameterError(
-            f"{name}: --controller {c} at {what} {rate_hz:g} Hz is unstable (sampled "
-            f"loop, bws stability); it needs {need}{fix}; pass --force to run it anyway (the run "
-            f"records design_overridden: true)"
-        )
-    return False
 
 
 def record_design(json_path: Path, entries: RunDesign | dict[str, Any]) -> None:

@@ -16,9 +16,8 @@ from bws_mj.commands.common import (
     add_output_args,
     add_scenario_args,
     out_path,
-    plant_options_from_args,
     positive_float,
-    scenario_from_args,
+    spec_from_args,
 )
 from bws_mj.render import BACKENDS, RenderSettings
 
@@ -97,23 +96,12 @@ def run(args: argparse.Namespace) -> int:
         backend=args.backend,
         high_quality=args.high_quality,
     )
-    params, scenario = scenario_from_args(args)
     result, stats = render_scenario(
-        params,
-        scenario,
-        args.controller,
+        spec_from_args(args, mcap=not args.no_mcap),
         out_mp4=args.out,
         settings=settings,
-        plant=args.plant,
-        control_rate_hz=args.control_rate,
-        log_rate_hz=args.log_rate,
-        plant_options=plant_options_from_args(args),
-        seed=args.seed,
-        mcap=not args.no_mcap,
         argv=args.argv,
-        viz_rate_hz=args.viz_rate,
         overwrite=args.overwrite,
-        metrics_extra=args.run_design.metrics(),
     )
     m = result.metrics
     print(

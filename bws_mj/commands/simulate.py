@@ -10,13 +10,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-
 from pathlib import Path
 
 from bws_mj.commands.common import add_output_args, add_scenario_args, out_path, spec_from_args
 from bws_mj.errors import ScenarioError
-from bws_mj.loop.verdict import verdict_line
-from bws_mj.runner import run_and_save
 from bws_mj.runspec import RunSpec, load_spec
 
 #: The options that describe the run (a --spec describes it whole): (dest, default, flag).
@@ -42,7 +39,8 @@ def spec_of(args: argparse.Namespace) -> RunSpec:
     """Returns the run's description: --spec's, or the one the options name (exit 2)."""
     if args.spec is None:
         return spec_from_args(args, mcap=not args.no_mcap)
-    given = [flag for dest, default, flag in _DESCRIBING if getattr(args, dest, default) != default]
+    given = [flag for dest, default, flag in _DESCRIBING
+             if getattr(args, dest, default) != default]
     if given:
         raise ScenarioError(
             f"--spec {str(args.spec)!r} describes the run whole; {', '.join(given)} would "
@@ -51,6 +49,10 @@ def spec_of(args: argparse.Namespace) -> RunSpec:
 
 
 def run(args: argparse.Namespace) -> int:
+    # The loop and the writers load when a run is made, not for every `bws` command's parser.
+    from bws_mj.loop.verdict import verdict_line
+    from bws_mj.runner import run_and_save
+
     spec = spec_of(args)
     result = run_and_save(
         spec, out=args.out, argv=args.argv, overwrite=args.overwrite,
@@ -61,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
     if m["window_empty"]:
         errors = f"evaluation window (t >= {w0:g} s) not reached"
     else:
-        errors = (f"max |F error| {m['max_force_error_N']:.3f} N, rms {m['rms_force_error_N']:.3f} N "
-                  f"over t = {w0:g}-{w1:g} s")
+        errors = (f"max |F error| {m['max_force_error_N']:.3f} N, rms "
+                  f"{m['rms_force_error_N']:.3f} N over t = {w0:g}-{w1:g} s")
     print(
         f"{m['ended']}, verdict {m['verdict']}: {m['controller']} on {m['plant']}, "
         f"{m['reference']}/{m['compensation']}, {m['simulated_s']:.3f} s at "

@@ -132,7 +132,7 @@ def _executor(args: argparse.Namespace, label: str) -> Any:
 
     if args.serial:
         return contextlib.nullcontext(None)
-    from bws_mj.sweep.execute import TaskExecutor
+    from bws_mj.sweep.tasks import TaskExecutor
 
     return TaskExecutor(scheduler=args.scheduler, workers=args.workers, label=label)
 

@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         if args.serial:
             executor = contextlib.nullcontext(None)
         else:
-            from bws_mj.sweep.execute import TaskExecutor
+            from bws_mj.sweep.tasks import TaskExecutor
 
             executor = TaskExecutor(scheduler=args.scheduler, workers=args.workers,
                                     label="validate")

@@ -27,6 +27,8 @@ section, ``timeseries.csv``, ``run.mcap``).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
+import os
 import signal
 import time
 from collections.abc import Iterator, Sequence
@@ -37,12 +39,12 @@ import numpy as np
 
 from bws_mj.errors import BwsError
 from bws_mj.interrupts import RECEIVED
-from bws_mj.params import ParamSet
 from bws_mj.render.client import RenderWorker, WorkerLauncher
 from bws_mj.render.frames import POSE_COLUMNS, frame_rows, log_poses
 from bws_mj.render.overlay import Overlay
 from bws_mj.render.settings import RenderSettings, check_out_path, sidecar_dir
 from bws_mj.render.video import EncodedFrame, Mp4Writer
+from bws_mj.runspec import RunSpec
 
 
 @contextlib.contextmanager
@@ -116,38 +118,17 @@ def render_video(
     rows = frame_rows(data[:, 0], settings) if len(data) else np.zeros(0, dtype=np.int64)
     poses = log_poses(data, cols) if len(data) else np.zeros((0, len(POSE_COLUMNS)))
     force = data[:, list(cols).index("force_N")] if len(data) else np.zeros(0)
-    ended = result.metrics.get("ended", "completed")
     safety = result.params.safety
     overlay = (
-        Overlay(
-            data,
-            cols,
-            settings.width,
-            settings.height,
-            safety=safety,
-            label=label,
-            ended=ended,
-            speed=settings.speed,
-        )
+        Overlay(data, cols, settings.width, settings.height, safety=safety, label=label,
+                ended=result.metrics.get("ended", "completed"), speed=settings.speed)
         if len(data)
         else None
     )
     log_video = logger is not None and hasattr(logger, "log_video_frame")
-    frame_id = settings.camera or "camera"
-    # The camera as a frame of the 3D scene with its calibration, so that the video overlays
-    # it: the one the worker draws (the scene's first camera for None, the free one where
-    # the scene has none: bws_mj.render.worker).
-    cam = settings.camera
-    if cam is None and scene is not None:
-        cam = scene.camera_names()[0] if scene.camera_names() else "free"
-    if log_video and cam is not None and getattr(logger, "scene", None) is not None:
-        frame_id = logger.log_camera(cam, width=settings.width, height=settings.height)
+    frame_id = _video_frame_id(settings, scene, logger, log_video)
     t_frame = data[rows, 0] if len(rows) else np.zeros(0)
-    h, w = settings.height, settings.width
-    bufs = [np.empty((h, w, 3), dtype=np.uint8) for _ in range(2)]
     times = {"draw_s": 0.0, "wait_s": 0.0, "overlay_s": 0.0, "encode_s": 0.0, "mcap_s": 0.0}
-    n = len(rows)
-    video_ended = "completed"
     wall0 = time.perf_counter()
 
     def emit(frames: list[EncodedFrame]) -> None:
@@ -164,54 +145,23 @@ def render_video(
         j = rows[i]
         worker.request(poses[j], bool(force[j] <= safety.slack_force_n))
 
-    writer = Mp4Writer(out_mp4, w, h, settings.frame_rate, crf=settings.crf, preset=settings.preset)
+    writer = Mp4Writer(out_mp4, settings.width, settings.height, settings.frame_rate,
+                       crf=settings.crf, preset=settings.preset)
     try:
-        with _deferred_interrupts() as signals:
-            try:
-                in_flight = 0
-                for i in range(min(2, n)):  # one frame drawn while the previous is encoded
-                    ask(i)
-                    in_flight += 1
-                for i in range(n):
-                    if signals["stop"]:
-                        video_ended = "interrupted"
-                        break
-                    buf = bufs[i % 2]
-                    t0 = time.perf_counter()
-                    times["draw_s"] += worker.receive(buf)
-                    in_flight -= 1
-                    t1 = time.perf_counter()
-                    times["wait_s"] += t1 - t0
-                    if i + 2 < n:
-                        ask(i + 2)
-                        in_flight += 1
-                    assert overlay is not None
-                    overlay.draw(buf, int(rows[i]), last=(i == n - 1))
-                    t2 = time.perf_counter()
-                    times["overlay_s"] += t2 - t1
-                    encoded = writer.write(buf)
-                    t3 = time.perf_counter()
-                    times["encode_s"] += t3 - t2
-                    emit(encoded)
-                while in_flight:  # drain answers to requests made ahead
-                    worker.receive(bufs[0])
-                    in_flight -= 1
-            except KeyboardInterrupt:
-                video_ended = "interrupted"
-            t0 = time.perf_counter()
-            emit(writer.close())
-            times["encode_s"] += time.perf_counter() - t0
+        video_ended = _draw_frames(len(rows), rows, settings, worker, overlay, writer, ask, emit,
+                                   times)
     finally:
         writer.close()
     done = writer.frames_written
     wall = time.perf_counter() - wall0
-    stats: dict[str, Any] = {
+    n = len(rows)
+    return {
         "video": str(out_mp4),
         "ended": video_ended,
         "frames": int(done),
         "frames_planned": int(n),
-        "width_px": w,
-        "height_px": h,
+        "width_px": settings.width,
+        "height_px": settings.height,
         "fps": float(settings.frame_rate),
         "speed": settings.speed,
         "video_duration_s": done / float(settings.frame_rate),
@@ -231,43 +181,88 @@ def render_video(
         "mcap_video": bool(log_video),
         "slack_frames": int(np.sum(force[rows[:done]] <= safety.slack_force_n)) if done else 0,
     }
-    return stats
+
+
+def _video_frame_id(settings: RenderSettings, scene: Any, logger: Any, log_video: bool) -> str:
+    """Returns the frame the MCAP video is in: the camera as a frame of the 3D scene with its
+    calibration, so that the video overlays it (the one the worker draws: the scene's first
+    camera for None, the free one where the scene has none: bws_mj.render.worker)."""
+    cam = settings.camera
+    if cam is None and scene is not None:
+        cam = scene.camera_names()[0] if scene.camera_names() else "free"
+    if log_video and cam is not None and getattr(logger, "scene", None) is not None:
+        return logger.log_camera(cam, width=settings.width, height=settings.height)
+    return settings.camera or "camera"
+
+
+def _draw_frames(n: int, rows: np.ndarray, settings: RenderSettings, worker: RenderWorker,
+                 overlay: Any, writer: Mp4Writer, ask: Any, emit: Any,
+                 times: dict[str, float]) -> str:
+    """Draws, overlays and encodes the n frames (one drawn while the previous is encoded);
+    returns how the video ended ("interrupted" where a signal stopped it)."""
+    h, w = settings.height, settings.width
+    bufs = [np.empty((h, w, 3), dtype=np.uint8) for _ in range(2)]
+    video_ended = "completed"
+    with _deferred_interrupts() as signals:
+        try:
+            in_flight = 0
+            for i in range(min(2, n)):  # one frame drawn while the previous is encoded
+                ask(i)
+                in_flight += 1
+            for i in range(n):
+                if signals["stop"]:
+                    video_ended = "interrupted"
+                    break
+                buf = bufs[i % 2]
+                t0 = time.perf_counter()
+                times["draw_s"] += worker.receive(buf)
+                in_flight -= 1
+                t1 = time.perf_counter()
+                times["wait_s"] += t1 - t0
+                if i + 2 < n:
+                    ask(i + 2)
+                    in_flight += 1
+                assert overlay is not None
+                overlay.draw(buf, int(rows[i]), last=(i == n - 1))
+                t2 = time.perf_counter()
+                times["overlay_s"] += t2 - t1
+                encoded = writer.write(buf)
+                t3 = time.perf_counter()
+                times["encode_s"] += t3 - t2
+                emit(encoded)
+            while in_flight:  # drain answers to requests made ahead
+                worker.receive(bufs[0])
+                in_flight -= 1
+        except KeyboardInterrupt:
+            video_ended = "interrupted"
+        t0 = time.perf_counter()
+        emit(writer.close())
+        times["encode_s"] += time.perf_counter() - t0
+    return video_ended
 
 
 def render_scenario(
-    params: ParamSet,
-    scenario: Any,
-    controller: str,
+    spec: RunSpec,
     *,
     out_mp4: Path,
     settings: RenderSettings,
-    plant: str = "mujoco",
-    control_rate_hz: float | None = None,
-    log_rate_hz: float = 1000.0,
-    plant_options: dict[str, Any] | None = None,
-    seed: int = 0,
-    mcap: bool = True,
     argv: Sequence[str] | None = None,
     progress: bool | None = None,
     worker_env: dict[str, str] | None = None,
-    viz_rate_hz: float | None = None,
     overwrite: bool = False,
-    metrics_extra: dict[str, Any] | None = None,
 ) -> tuple[Any, dict[str, Any]]:
-    """Runs the scenario and writes FILE.mp4 and
+    """Runs the run ``spec`` describes and writes FILE.mp4 and
     FILE.d/{metrics.json,timeseries.csv,run.mcap,manifest.json}.
 
     Returns (RunResult, render statistics). The worker starts (and the backend is checked)
     before the simulation, so a missing backend fails at once (BackendError, exit 2) and
     leaves no files. FILE.d is written whole (:func:`bws_mj.runner.run_and_save`); an
-    existing FILE.mp4 or non-empty FILE.d is refused unless ``overwrite``. ``metrics_extra``
-    goes into the run's metrics before its files are written.
+    existing FILE.mp4 or non-empty FILE.d is refused unless ``overwrite``. The rows are
+    logged at least once per frame (the description's log rate is raised to the frame rate
+    where it is lower).
     """
-    import importlib.util
-
-    from bws_mj.render.scene import load_scene
     from bws_mj.rundir import check_out
-    from bws_mj.runner import run_and_save
+    from bws_mj.runner import run_and_save  # the records floor's runner imports this package
 
     out_mp4 = check_out_path(out_mp4)
     if out_mp4.exists() and not overwrite:
@@ -276,68 +271,28 @@ def render_scenario(
     side = check_out(sidecar_dir(out_mp4), overwrite=overwrite, option="the side folder of --out")
     if importlib.util.find_spec("mujoco") is None:
         raise BwsError("bws render needs MuJoCo (the mujoco package), which is missing")
-    opts = dict(plant_options or {})
-    if plant == "mujoco":
-        opts.setdefault("seed", seed)
-    effects = opts if plant == "mujoco" else {}
-    launcher = WorkerLauncher(params, settings, effects=effects, env=worker_env)
-    try:  # the worker starts while this process builds its own copy of the scene
-        scene = load_scene(params, effects=effects)
-        cams = scene.camera_names()
-        if settings.camera not in (None, "free") and settings.camera not in cams:
-            raise BwsError(
-                f"unknown --camera {settings.camera!r}; valid: {', '.join(cams + ['free'])}"
-            )
-        worker = launcher.wait()
-    finally:
-        launcher.close()
-    import os
-
+    scene, worker = _scene_and_worker(spec, settings, worker_env)
     # The video is written beside FILE.mp4 and renamed into place with FILE.d: a render that
     # failed leaves no FILE.mp4 (one that was interrupted keeps its frames up to the stop).
     part_mp4 = out_mp4.with_name(f"{out_mp4.stem}.partial-{os.getpid()}.mp4")
-    log_rate = max(float(log_rate_hz), 1.0 / settings.frame_period_sim_s)
-    label = f"{controller} | {plant} | {scenario.reference}/{scenario.compensation}"
+    spec = spec.with_(log_rate_hz=max(float(spec.log_rate_hz), 1.0 / settings.frame_period_sim_s))
+    sc = spec.scenario
+    label = f"{spec.controller_name} | {spec.plant_name} | {sc.reference}/{sc.compensation}"
     stats: dict[str, Any] = {}
 
     def _render(result: Any, logger: Any) -> None:
-        stats.update(
-            render_video(
-                result,
-                part_mp4,
-                settings,
-                worker,
-                scene=scene,
-                logger=logger,
-                label=f"{label} | {result.metrics['control_rate_hz']:g} Hz",
-            )
-        )
+        stats.update(render_video(result, part_mp4, settings, worker, scene=scene, logger=logger,
+                                  label=f"{label} | {result.metrics['control_rate_hz']:g} Hz"))
         stats["video"] = str(out_mp4)
         stats["simulation_wall_s"] = result.metrics.get("wall_time_s")
         stats["sidecar_dir"] = str(side)
         result.metrics["render"] = _reproducible_stats(stats)
-        result.metrics.update(metrics_extra or {})
 
     try:
         with worker:
-            result = run_and_save(
-                params,
-                scenario,
-                controller,
-                plant=plant,
-                control_rate_hz=control_rate_hz,
-                log_rate_hz=log_rate,
-                out=side,
-                mcap=mcap,
-                plant_options=opts,
-                argv=argv,
-                progress=progress,
-                after_run=_render,
-                viz_rate_hz=viz_rate_hz,
-                hold_rows=True,
-                overwrite=overwrite,
-                keep_data=True,  # the video is drawn from the rows after the run
-            )
+            result = run_and_save(spec, out=side, argv=argv, progress=progress, after_run=_render,
+                                  hold_rows=True, overwrite=overwrite,
+                                  keep_data=True)  # the video is drawn from the rows after the run
     except BaseException:
         part_mp4.unlink(missing_ok=True)
         raise
@@ -346,3 +301,23 @@ def render_scenario(
     else:  # no frame was drawn: an older FILE.mp4 (--overwrite) is not this run's
         out_mp4.unlink(missing_ok=True)
     return result, stats
+
+
+def _scene_and_worker(spec: RunSpec, settings: RenderSettings,
+                      worker_env: dict[str, str] | None) -> tuple[Any, Any]:
+    """Returns this process's scene and the started render worker; the worker starts while
+    this process builds its own copy of the scene (an unknown camera is refused, exit 2)."""
+    from bws_mj.render.scene import load_scene  # MuJoCo: after the worker chose its GL backend
+
+    effects = spec.run_plant_options() if spec.plant == "mujoco" else {}
+    launcher = WorkerLauncher(spec.params, settings, effects=effects, env=worker_env)
+    try:
+        scene = load_scene(spec.params, effects=effects)
+        cams = scene.camera_names()
+        if settings.camera not in (None, "free") and settings.camera not in cams:
+            raise BwsError(
+                f"unknown --camera {settings.camera!r}; valid: {', '.join(cams + ['free'])}"
+            )
+        return scene, launcher.wait()
+    finally:
+        launcher.close()

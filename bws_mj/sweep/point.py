@@ -6,9 +6,9 @@ that raises is a row with ``error`` set; every row has the run's ``verdict`` and
 The compiled loop is compiled once per worker
 process (:func:`bws_mj.loop.drivers.compiled_loop` keeps it per process; the kernels are
 numba's on-disk cache), so a worker's first point pays the compilation and the others do
-not; the option parser is built once per worker. What remains per point is its set-up
-(parsing, parameters, the MuJoCo model: about 11 ms for the MuJoCo plant, against 150 ms
-for 2 s at 2 kHz).
+not. What remains per point is its set-up (its run description,
+:func:`point_spec`: parameters, the gains' design; the MuJoCo model: about 11 ms for the
+MuJoCo plant, against 150 ms for 2 s at 2 kHz).
 """
 
 from __future__ import annotations
@@ -22,24 +22,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bws_mj.loop import simulate
+from bws_mj.runner import run_and_save
+from bws_mj.runspec import RunSpec
+from bws_mj.sweep.options import options_to_argv, spec_from_options
+
 KEEP = ("none", "failed", "all")
 #: Columns every row has, before the axis values and the metrics.
 STATUS_COLUMNS = ("point", "key", "seed", "stable", "verdict", "reasons", "ended", "error",
                   "point_wall_s", "worker", "rerun")
 #: The parameters of a kept point with overrides, in its folder (``--params`` of its rerun).
 POINT_PARAMS = "parameters.toml"
-
-_PARSER: Any = None
-
-
-def _parser() -> Any:
-    global _PARSER
-    if _PARSER is None:
-        from bws_mj.sweep.spec import option_parser
-
-        _PARSER = option_parser()
-    return _PARSER
-
 
 def flat_metrics(metrics: dict[str, Any]) -> dict[str, Any]:
     """Returns the metrics as table cells: a list becomes name_0, name_1, ...; a table JSON."""
@@ -65,12 +58,10 @@ def rerun_argv(point: dict[str, Any], run_dir: str | None) -> list[str]:
     a kept point holds them, :data:`POINT_PARAMS`), ``--out RUN_DIR`` (``OUT`` where it is
     not kept). A point run inside the fall-arrest supervisor has no ``bws simulate`` flag for
     it: its command ends with a comment that says so."""
-    from bws_mj.sweep.spec import option_actions, options_to_argv
-
     options = dict(point["options"])
     if point.get("overrides"):
         options["params"] = str(Path(run_dir or "OUT") / POINT_PARAMS)
-    argv = ["bws", "simulate", *options_to_argv(options, option_actions(_parser())),
+    argv = ["bws", "simulate", *options_to_argv(options),
             "--out", run_dir or "OUT"]
     if point.get("supervisor"):
         argv += ["#", f"inside the {point['supervisor']} supervisor (bws safety)"]
@@ -137,6 +128,19 @@ def _fall_scores(result: Any, controller: Any, params: Any) -> dict[str, Any]:
     return {"locked_at_s": locked, "supervisor_triggered": locked is not None, **scores}
 
 
+def point_spec(point: dict[str, Any], *, mcap: bool = False,
+               viz_rate_hz: float | None = None) -> RunSpec:
+    """Returns the run description of ``point`` (a :class:`bws_mj.sweep.spec.Point` as a
+    dict): made from its options as `bws simulate` makes it, its overrides applied, the
+    controller inside its supervisor where it names one; a rate where the sampled loop is
+    unstable runs (a campaign asks where loops diverge), recorded as design_overridden.
+    ``viz_rate_hz`` None: the point's own ``--viz-rate``."""
+    spec, _ = spec_from_options(point["options"], overrides=point["overrides"] or None,
+                                supervisor=point.get("supervisor"), run_unstable=True,
+                                mcap=mcap)
+    return spec if viz_rate_hz is None else spec.with_(viz_rate_hz=viz_rate_hz)
+
+
 def run_point(point: dict[str, Any], *, run_dir: str | None = None, keep: str = "none",
               mcap: bool = False, viz_rate_hz: float | None = None) -> dict[str, Any]:
     """Returns the table row of ``point`` (a :class:`bws_mj.sweep.spec.Point` as a dict).
@@ -156,45 +160,21 @@ def run_point(point: dict[str, Any], *, run_dir: str | None = None, keep: str = 
                            "worker": f"{socket.gethostname()}:{os.getpid()}"}
     row["rerun"] = shlex.join(rerun_argv(point, run_dir))
     try:
-        from bws_mj.commands.common import plant_options_from_args, scenario_from_args
-        from bws_mj.loop import simulate
-        from bws_mj.runner import run_and_save, seeded_plant_options
-        from bws_mj.sweep.spec import parse_options
-
-        args = parse_options(point["options"], _parser())
-        # A campaign asks where loops diverge: a rate below the stable one runs (recorded).
-        params, scenario = scenario_from_args(args, overrides=point["overrides"] or None,
-                                              run_unstable=True)
-        design = args.run_design
-        plant_options = plant_options_from_args(args)
-        controller: Any = args.controller
-        if point.get("supervisor") == "fall-arrest":
-            from controllers.fall_arrest import FallArrestController
-
-            controller = FallArrestController(params, 1.0 / args.control_rate, args.controller)
+        spec = point_spec(point, mcap=mcap, viz_rate_hz=viz_rate_hz)
+        params = spec.params
         if keep == "none" or run_dir is None:
-            result = simulate(params, scenario, controller, plant=args.plant,
-                              control_rate_hz=args.control_rate, log_rate_hz=args.log_rate,
-                              plant_options=seeded_plant_options(args.plant, plant_options,
-                                                                 args.seed),
-                              progress=False)
-            result.metrics.update(design.metrics())
+            result = simulate(spec, progress=False)
         else:
             result = run_and_save(
-                params, scenario, controller, plant=args.plant,
-                control_rate_hz=args.control_rate, log_rate_hz=args.log_rate, out=Path(run_dir),
-                mcap=mcap, plant_options=plant_options, seed=args.seed,
-                argv=rerun_argv(point, run_dir), progress=False,
-                after_run=lambda res, logger: res.metrics.update(design.metrics()),
+                spec, out=Path(run_dir), argv=rerun_argv(point, run_dir), progress=False,
                 overwrite=True,  # a point that reruns on resume replaces its own folder whole
-                viz_rate_hz=args.viz_rate if viz_rate_hz is None else viz_rate_hz,
             )
         if point.get("overrides") and keep != "none" and run_dir is not None:
             _write_point_params(Path(run_dir), params)
         m = result.metrics
         row.update({k: v for k, v in flat_metrics(m).items() if k not in row})
         if point.get("supervisor"):
-            row.update(_fall_scores(result, controller, params))
+            row.update(_fall_scores(result, result.controller_obj, params))
         row["stable"] = bool(m["stable"])
         row["verdict"] = str(m["verdict"])
         row["ended"] = m["ended"]

@@ -40,14 +40,14 @@ random axes (the same draws in every grid cell, so that cells compare on equal p
 An axis name with a dot is a ParamSet field; ``gait_speed_m_per_s`` sets the torso amplitude
 of (101) from the trunk excursion of walking at that speed (DERIVED_AXES); any other is a
 `bws simulate` option. Every
-point is checked here (its options parsed as `bws simulate` parses them, its parameters
-validated, the gains' design checked): a bad spec is refused before anything runs (exit 2),
-naming the field and what is valid.
+point is checked here (its run description made from its options as `bws simulate` makes
+it, bws_mj.sweep.options: its parameters validated, the gains' design checked): a bad spec
+is refused before anything runs (exit 2), naming the field and what is valid. A point's key
+is the hash of that description (RunSpec.key): it changes with the seed and every override.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import itertools
@@ -56,11 +56,14 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
 from bws_mj.errors import BwsError, ParameterError
+from bws_mj.estimate import check_planned_wall
+from bws_mj.runspec import RunSpec
+from bws_mj.sweep.options import OPTIONS, spec_from_options
 
 CAMPAIGN_KEYS = ("name", "seed", "draws", "sampler", "seeds", "metric", "supervisor")
 #: Supervisors a campaign may wrap every point's controller in (beyond `bws simulate`:
@@ -96,65 +99,6 @@ def derived_overrides(name: str, value: Any) -> dict[str, dict[str, Any]]:
 
 class SpecError(BwsError):
     """A campaign spec is invalid (exit 2)."""
-
-
-class _OptionParser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # argparse would exit: a spec error names the field
-        raise SpecError(message)
-
-
-def option_parser() -> argparse.ArgumentParser:
-    """Returns the parser of `bws simulate`'s scenario options (one source for both)."""
-    from bws_mj.commands.common import add_scenario_args
-
-    p = _OptionParser(prog="bws sweep", add_help=False)
-    add_scenario_args(p)
-    return p
-
-
-def option_actions(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
-    """Returns spec key -> argparse action: ``--control-rate`` is ``control_rate``."""
-    out = {}
-    for action in parser._actions:
-        longs = [s for s in action.option_strings if s.startswith("--")]
-        if longs:
-            out[longs[0][2:].replace("-", "_")] = action
-    return out
-
-
-def options_to_argv(options: dict[str, Any], actions: dict[str, argparse.Action]) -> list[str]:
-    """Returns the command-line words of spec options (switches: true -> given)."""
-    argv: list[str] = []
-    for key, value in options.items():
-        action = actions[key]
-        flag = next(s for s in action.option_strings if s.startswith("--"))
-        if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
-            if not isinstance(value, bool):
-                raise SpecError(f"option {key}: a switch, expected true or false, got {value!r}")
-            if value:
-                argv.append(flag)
-        else:
-            if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-                raise SpecError(f"option {key}: expected a number or a string, got {value!r}")
-            argv += [flag, repr(value) if isinstance(value, float) else str(value)]
-    return argv
-
-
-def parse_options(options: dict[str, Any], parser: argparse.ArgumentParser | None = None
-                  ) -> argparse.Namespace:
-    """Returns the Namespace `bws simulate` would get for these spec options."""
-    parser = parser or option_parser()
-    actions = option_actions(parser)
-    unknown = [k for k in options if k not in actions]
-    if unknown:
-        raise SpecError(f"unknown scenario option {unknown[0]!r}; valid options (those of "
-                        f"`bws simulate`, '-' as '_'): {', '.join(sorted(actions))}")
-    try:
-        args = parser.parse_args(options_to_argv(options, actions))
-    except SpecError as exc:
-        raise SpecError(f"scenario options {_fmt(options)}: {exc}") from None
-    args.argv = ["bws", "sweep"]
-    return args
 
 
 def _fmt(d: dict[str, Any]) -> str:
@@ -289,51 +233,66 @@ def _parse_axis(i: int, raw: Any) -> Axis:
     kind = kinds[0]
     body = raw[kind]
     if kind == "values":
-        if not isinstance(body, list) or not body:
-            raise SpecError(f"{where}: values must be a non-empty list")
-        if len(names) > 1:
-            rows = []
-            for v in body:
-                if not isinstance(v, list) or len(v) != len(names):
-                    raise SpecError(f"{where}: a zipped axis takes values as lists of "
-                                    f"{len(names)} ({', '.join(names)}), got {v!r}")
-                rows.append(tuple(v))
-        else:
-            rows = [(v,) for v in body]
-        if len(set(map(repr, rows))) != len(rows):
-            raise SpecError(f"{where}: values repeat; each value must appear once")
-        return Axis(names, kind, tuple(rows))
+        return _values_axis(where, names, body)
     if len(names) > 1:
         raise SpecError(f"{where}: a zipped axis takes values = [[...], ...] only")
     if not isinstance(body, dict):
         raise SpecError(f"{where}: {kind} must be a table, e.g. {kind} = {{ ... }}")
     if kind == "grid":
-        valid = ("start", "stop", "num", "scale")
-        bad = [k for k in body if k not in valid]
-        if bad or any(k not in body for k in valid[:3]):
-            raise SpecError(f"{where}: grid takes start, stop, num and optionally scale "
-                            f"(linear or log), got {', '.join(body) or 'nothing'}")
-        start = _number(f"{where} grid.start", body["start"])
-        stop = _number(f"{where} grid.stop", body["stop"])
-        num = body["num"]
-        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-            raise SpecError(f"{where}: grid.num must be a whole number >= 1, got {num!r}")
-        if num > MAX_POINTS:  # refused before its values are made (1e9 floats: 8 GB)
-            raise SpecError(f"{where}: grid.num = {num} is over the {MAX_POINTS} points a "
-                            f"campaign accepts; valid: 1 <= num <= {MAX_POINTS}")
-        scale = body.get("scale", "linear")
-        if scale not in ("linear", "log"):
-            raise SpecError(f"{where}: grid.scale must be linear or log, got {scale!r}")
-        if not start < stop and num > 1:
-            raise SpecError(f"{where}: grid range is empty or inverted (start {start:g} >= stop "
-                            f"{stop:g}); valid: start < stop")
-        if scale == "log":
-            if start <= 0:
-                raise SpecError(f"{where}: a log grid needs start > 0, got {start:g}")
-            vals = np.geomspace(start, stop, num)
-        else:
-            vals = np.linspace(start, stop, num)
-        return Axis(names, kind, tuple((float(v),) for v in vals))
+        return _grid_axis(where, names, body)
+    return _random_axis(where, names, kind, body)
+
+
+def _values_axis(where: str, names: tuple[str, ...], body: Any) -> Axis:
+    """Returns the axis of a list of values (one list per value of a zipped axis)."""
+    if not isinstance(body, list) or not body:
+        raise SpecError(f"{where}: values must be a non-empty list")
+    if len(names) > 1:
+        rows = []
+        for v in body:
+            if not isinstance(v, list) or len(v) != len(names):
+                raise SpecError(f"{where}: a zipped axis takes values as lists of "
+                                f"{len(names)} ({', '.join(names)}), got {v!r}")
+            rows.append(tuple(v))
+    else:
+        rows = [(v,) for v in body]
+    if len(set(map(repr, rows))) != len(rows):
+        raise SpecError(f"{where}: values repeat; each value must appear once")
+    return Axis(names, "values", tuple(rows))
+
+
+def _grid_axis(where: str, names: tuple[str, ...], body: dict[str, Any]) -> Axis:
+    """Returns the axis of a grid (start, stop, num, scale linear or log)."""
+    valid = ("start", "stop", "num", "scale")
+    bad = [k for k in body if k not in valid]
+    if bad or any(k not in body for k in valid[:3]):
+        raise SpecError(f"{where}: grid takes start, stop, num and optionally scale "
+                        f"(linear or log), got {', '.join(body) or 'nothing'}")
+    start = _number(f"{where} grid.start", body["start"])
+    stop = _number(f"{where} grid.stop", body["stop"])
+    num = body["num"]
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise SpecError(f"{where}: grid.num must be a whole number >= 1, got {num!r}")
+    if num > MAX_POINTS:  # refused before its values are made (1e9 floats: 8 GB)
+        raise SpecError(f"{where}: grid.num = {num} is over the {MAX_POINTS} points a "
+                        f"campaign accepts; valid: 1 <= num <= {MAX_POINTS}")
+    scale = body.get("scale", "linear")
+    if scale not in ("linear", "log"):
+        raise SpecError(f"{where}: grid.scale must be linear or log, got {scale!r}")
+    if not start < stop and num > 1:
+        raise SpecError(f"{where}: grid range is empty or inverted (start {start:g} >= stop "
+                        f"{stop:g}); valid: start < stop")
+    if scale == "log":
+        if start <= 0:
+            raise SpecError(f"{where}: a log grid needs start > 0, got {start:g}")
+        vals = np.geomspace(start, stop, num)
+    else:
+        vals = np.linspace(start, stop, num)
+    return Axis(names, "grid", tuple((float(v),) for v in vals))
+
+
+def _random_axis(where: str, names: tuple[str, ...], kind: str, body: dict[str, Any]) -> Axis:
+    """Returns the axis of a random draw (its law's parameters checked)."""
     required, optional = DIST_PARAMS[kind]
     bad = [k for k in body if k not in required + optional]
     missing = [k for k in required if k not in body]
@@ -388,6 +347,40 @@ def campaign_from_dict(data: dict[str, Any], *, source: str = "") -> Campaign:
         raise SpecError(f"unknown table [{unknown[0]}]; valid: {', '.join(TOP_KEYS)} "
                         "([[axis]] for each axis)")
     camp = data.get("campaign", {})
+    seed, sampler, seed_mode, supervisor, metric = _campaign_table(camp)
+    base = dict(data.get("scenario", {}))
+    fixed = dict(data.get("set", {}))
+    raw_axes = data.get("axis", [])
+    if not isinstance(raw_axes, list):
+        raise SpecError("axis must be an array of tables: write [[axis]] for each axis")
+    axes = tuple(_parse_axis(i, a) for i, a in enumerate(raw_axes))
+    names = [n for a in axes for n in a.names]
+    _check_names(names, base, fixed)
+    random_axes = [a for a in axes if a.random]
+    grid_axes = [a for a in axes if not a.random]
+    draws = _draw_count(camp, random_axes, grid_axes)
+    draws_u = _unit_draws(len(random_axes), draws, seed=seed, sampler=sampler)
+    drawn = {a.names[0]: a.from_unit(draws_u[:, j]) for j, a in enumerate(random_axes)}
+    identity = canonical_hash({"scenario": base, "set": fixed, "axis": raw_axes, "seed": seed,
+                               "draws": draws, "sampler": sampler, "seeds": seed_mode,
+                               **({"supervisor": supervisor} if supervisor else {})})
+    points: list[Point] = []
+    for cell in itertools.product(*(a.values for a in grid_axes)):
+        for d in range(draws):
+            values: dict[str, Any] = {}
+            for a, vals in zip(grid_axes, cell):
+                values.update(zip(a.names, vals))
+            for a in random_axes:
+                values[a.names[0]] = float(drawn[a.names[0]][d])
+            values = {n: _jsonable(values[n]) for n in names}  # in the spec's axis order
+            points.append(_make_point(len(points), values, base, fixed, seed=seed, draw=d,
+                                      seed_mode=seed_mode, supervisor=supervisor))
+    return Campaign(str(camp.get("name", Path(source).stem if source else "campaign")), data,
+                    axes, tuple(points), identity, metric, source)
+
+
+def _campaign_table(camp: dict[str, Any]) -> tuple[int, str, str, str | None, str]:
+    """Returns the [campaign] table's seed, sampler, seed mode, supervisor and metric."""
     bad = [k for k in camp if k not in CAMPAIGN_KEYS]
     if bad:
         raise SpecError(f"unknown key campaign.{bad[0]}; valid keys of [campaign]: "
@@ -408,20 +401,14 @@ def campaign_from_dict(data: dict[str, Any], *, source: str = "") -> Campaign:
     metric = camp.get("metric", "rms_force_error_N")
     if not isinstance(metric, str):
         raise SpecError(f"campaign.metric must be a metric name, got {metric!r}")
+    return seed, sampler, seed_mode, supervisor, metric
 
-    base = dict(data.get("scenario", {}))
-    fixed = dict(data.get("set", {}))
-    raw_axes = data.get("axis", [])
-    if not isinstance(raw_axes, list):
-        raise SpecError("axis must be an array of tables: write [[axis]] for each axis")
-    axes = tuple(_parse_axis(i, a) for i, a in enumerate(raw_axes))
-    names = [n for a in axes for n in a.names]
+
+def _check_names(names: list[str], base: dict[str, Any], fixed: dict[str, Any]) -> None:
+    """Refuses an axis, [scenario] option or [set] field that is unknown or given twice."""
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise SpecError(f"axis {dup[0]!r} appears more than once; each name may be one axis only")
-
-    parser = option_parser()
-    actions = option_actions(parser)
     for n in names + list(fixed):
         if n in DERIVED_AXES and n not in fixed:
             taken = [f for f in DERIVED_AXES[n] if f in names or f in fixed]
@@ -433,20 +420,23 @@ def campaign_from_dict(data: dict[str, Any], *, source: str = "") -> Campaign:
         elif n in fixed:
             raise SpecError(f"[set] {n!r}: [set] takes section.field parameters; put scenario "
                             f"options in [scenario]")
-        elif n not in actions:
+        elif n not in OPTIONS:
             raise SpecError(f"unknown axis {n!r}: not a `bws simulate` option "
-                            f"({', '.join(sorted(actions))}), section.field of the parameters "
+                            f"({', '.join(sorted(OPTIONS))}), section.field of the parameters "
                             f"(see `bws params`) nor {', '.join(DERIVED_AXES)}")
     for n in base:
-        if n not in actions:
+        if n not in OPTIONS:
             raise SpecError(f"unknown scenario option {n!r} in [scenario]; valid options (those "
-                            f"of `bws simulate`, '-' as '_'): {', '.join(sorted(actions))}")
+                            f"of `bws simulate`, '-' as '_'): {', '.join(sorted(OPTIONS))}")
     for n in names:
         if n in base or n in fixed:
             raise SpecError(f"axis {n!r} is also fixed in [scenario] or [set]; give it in one "
                             "place")
 
-    random_axes = [a for a in axes if a.random]
+
+def _draw_count(camp: dict[str, Any], random_axes: list[Axis], grid_axes: list[Axis]) -> int:
+    """Returns campaign.draws, checked; the campaign's size is checked from the counts
+    alone, before any draw or point is made."""
     draws = camp.get("draws", 1 if not random_axes else None)
     if random_axes and draws is None:
         raise SpecError("random axes need campaign.draws (the number of draws), e.g. draws = 100")
@@ -455,32 +445,11 @@ def campaign_from_dict(data: dict[str, Any], *, source: str = "") -> Campaign:
     if not random_axes and draws != 1:
         raise SpecError(f"campaign.draws = {draws} but no axis is random (uniform, loguniform, "
                         "normal); drop draws or add a random axis")
-    # The size from the counts alone, before any draw or point is made.
-    grid_axes = [a for a in axes if not a.random]
     n_points = draws * math.prod(len(a.values) for a in grid_axes)
     if n_points > MAX_POINTS:
         raise SpecError(f"the campaign has {n_points} points (campaign.draws = {draws} x the grid "
                         f"cells), over the {MAX_POINTS} accepted; valid: fewer draws or values")
-    draws_u = _unit_draws(len(random_axes), draws, seed=seed, sampler=sampler)
-    drawn = {a.names[0]: a.from_unit(draws_u[:, j]) for j, a in enumerate(random_axes)}
-    identity = canonical_hash({"scenario": base, "set": fixed, "axis": raw_axes, "seed": seed,
-                               "draws": draws, "sampler": sampler, "seeds": seed_mode,
-                               **({"supervisor": supervisor} if supervisor else {})})
-    points: list[Point] = []
-    checked: dict[str, Any] = {}
-    for cell in itertools.product(*(a.values for a in grid_axes)):
-        for d in range(draws):
-            values: dict[str, Any] = {}
-            for a, vals in zip(grid_axes, cell):
-                values.update(zip(a.names, vals))
-            for a in random_axes:
-                values[a.names[0]] = float(drawn[a.names[0]][d])
-            values = {n: _jsonable(values[n]) for n in names}  # in the spec's axis order
-            points.append(_make_point(len(points), values, base, fixed, seed=seed, draw=d,
-                                      seed_mode=seed_mode, parser=parser, checked=checked,
-                                      supervisor=supervisor))
-    return Campaign(str(camp.get("name", Path(source).stem if source else "campaign")), data,
-                    axes, tuple(points), identity, metric, source)
+    return draws
 
 
 def _unit_draws(d: int, n: int, *, seed: int, sampler: str) -> np.ndarray:
@@ -503,8 +472,7 @@ def derived_seed(campaign_seed: int, *parts: Any) -> int:
 
 
 def _make_point(index: int, values: dict[str, Any], base: dict[str, Any], fixed: dict[str, Any], *,
-                seed: int, draw: int, seed_mode: str, parser: argparse.ArgumentParser,
-                checked: dict[str, Any], supervisor: str | None = None) -> Point:
+                seed: int, draw: int, seed_mode: str, supervisor: str | None = None) -> Point:
     options = dict(base)
     overrides: dict[str, dict[str, Any]] = {}
     for n, v in {**fixed, **values}.items():
@@ -521,41 +489,31 @@ def _make_point(index: int, values: dict[str, Any], base: dict[str, Any], fixed:
         options["seed"] = derived_seed(seed, *key_parts)
     pseed = int(options["seed"])
     where = f"point {index} ({_fmt(values)})" if values else f"point {index}"
-    check_point(options, overrides, parser=parser, where=where, checked=checked)
-    full: dict[str, Any] = {"options": options, "overrides": overrides}
-    if supervisor:
-        full["supervisor"] = supervisor
-    return Point(index, values, options, overrides, pseed, canonical_hash(full), supervisor)
+    spec = check_point(options, overrides, where=where, supervisor=supervisor)
+    # The key is the hash of the run's description: its seed, parameters, options, rates.
+    return Point(index, values, options, overrides, pseed, spec.key(), supervisor)
 
 
 def check_point(options: dict[str, Any], overrides: dict[str, dict[str, Any]], *,
-                parser: argparse.ArgumentParser, where: str, checked: dict[str, Any]) -> None:
-    """Checks that a point runs as `bws simulate` would accept it: its options, its
-    parameters, the gains' design and the plant's options (SpecError naming ``where``)."""
-    from bws_mj.commands.common import check_design, params_label, plant_options_from_args
-    from bws_mj.params import load_params
-
+                where: str, supervisor: str | None = None) -> RunSpec:
+    """Returns the point's run description (:func:`bws_mj.sweep.options.spec_from_options`),
+    checked as `bws simulate` would accept it: its options, its parameters, the gains'
+    design and the plant's options (SpecError naming ``where``). A rate where the sampled
+    loop is unstable runs (a campaign asks where loops diverge), recorded."""
     try:
-        args = parse_options(options, parser)
-        pkey = str(args.params)
-        if pkey not in checked:
-            checked[pkey] = load_params(args.params)
-        params = checked[pkey]
-        if overrides:
-            params = params.replace(overrides)
-        check_design(params, (args.controller,), name=params_label(args.params), force=args.force)
-        plant_options_from_args(args)
-        rate = args.control_rate or params.design.control_rate_hz
+        spec, _ = spec_from_options(options, overrides=overrides or None, supervisor=supervisor,
+                                    run_unstable=True)
+        rate = spec.control_rate_hz
         if rate:  # the estimate bws simulate refuses a run by, before the campaign begins
-            from bws_mj.estimate import check_planned_wall
-
-            params.limits.check_control_rate(rate)
-            check_planned_wall(params, plant=args.plant, duration_s=args.duration,
-                               control_rate_hz=rate, log_rate_hz=args.log_rate,
-                               substeps=getattr(args, "mj_substeps", None))
+            spec.params.limits.check_control_rate(rate)
+            check_planned_wall(spec.params, plant=spec.plant_name,
+                               duration_s=spec.scenario.duration_s, control_rate_hz=rate,
+                               log_rate_hz=spec.log_rate_hz,
+                               substeps=spec.plant_options.get("substeps"))
     except SpecError as exc:
         raise SpecError(f"{where}: {exc}") from None
     except BwsError as exc:
         raise SpecError(f"{where}: {exc}") from None
     except (TypeError, ValueError) as exc:  # a parameter of the wrong type
         raise ParameterError(f"{where}: {exc}") from None
+    return spec
