@@ -294,5 +294,9 @@ def _scenario(origin: str, data: Any) -> Scenario:
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    """Returns ``d`` with tuples as lists (as JSON reads them back)."""
-    return json.loads(json.dumps(d))
+    """Returns ``d`` with tuples as lists (as JSON reads them back); RunSpecError where a
+    value has no JSON."""
+    try:
+        return json.loads(json.dumps(d))
+    except (TypeError, ValueError) as exc:
+        raise RunSpecError(f"this description holds a value with no JSON: {exc}") from None

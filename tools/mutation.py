@@ -66,10 +66,10 @@ EQUIVALENT: dict[str, str] = {
         "S_HAVEPREV is a flag, only compared with 0",
     "bws_mj/plants/lumped.py:45 constant: '4' -> '5'":
         "A[2:4, 2:5] of a 4 x 4 array is A[2:4, 2:4]",
-    "bws_mj/sweep/spec.py:474 constant: '1' -> '2'":
+    "bws_mj/sweep/spec.py:328 constant: '1' -> '2'":
         "SeedSequence.generate_state(2)[0] is generate_state(1)[0] (the first word of one "
         "stream); the line's other 1 (>> 1) is killed",
-    "bws_mj/sweep/spec.py:487 constant: '1' -> '2'":
+    "bws_mj/sweep/spec.py:340 constant: '1' -> '2'":
         "a parameter's name is section.field: one dot, split once or twice alike",
     "bws_mj/mcap/scene3d.py:329 index: 'np.ndarray' -> '(np.ndarray) + 1'":
         "an annotation (never evaluated: from __future__ import annotations)",

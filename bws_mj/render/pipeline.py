@@ -152,8 +152,15 @@ def render_video(
                                    times)
     finally:
         writer.close()
-    done = writer.frames_written
-    wall = time.perf_counter() - wall0
+    return _video_stats(out_mp4, settings, worker, writer.frames_written, rows, t_frame,
+                        time.perf_counter() - wall0, times, video_ended, log_video,
+                        force <= safety.slack_force_n)
+
+
+def _video_stats(out_mp4: Path, settings: RenderSettings, worker: RenderWorker, done: int,
+                 rows: np.ndarray, t_frame: np.ndarray, wall: float, times: dict[str, float],
+                 video_ended: str, log_video: bool, slack: np.ndarray) -> dict[str, Any]:
+    """Returns the video's statistics (metrics.json's ``render``)."""
     n = len(rows)
     return {
         "video": str(out_mp4),
@@ -179,7 +186,7 @@ def render_video(
         "frames_per_s": done / wall if wall > 0 else None,
         **{k: v for k, v in times.items()},
         "mcap_video": bool(log_video),
-        "slack_frames": int(np.sum(force[rows[:done]] <= safety.slack_force_n)) if done else 0,
+        "slack_frames": int(np.sum(slack[rows[:done]])) if done else 0,
     }
 
 
