@@ -137,8 +137,8 @@ def test_quick_closed_loop_scores_a_window_inside_its_horizon_and_says_no_compen
         def __init__(self):
             self.scenarios = []
 
-        def submit(self, params, scenario, *a, **kw):
-            self.scenarios.append(scenario)
+        def submit(self, spec, **kw):
+            self.scenarios.append(spec.scenario)
             return Value(None)
 
     params = ParamSet()

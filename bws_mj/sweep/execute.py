@@ -8,10 +8,10 @@ per worker are in flight: the client submits the next as one finishes
 (:class:`distributed.as_completed`), appends each finished row to the journal and holds
 nothing else, so its memory stays flat however long the campaign.
 
-Points already in the journal (same key: same full parameters) are skipped, so the same
-command resumes a stopped campaign. A first SIGINT stops submitting and waits for the
-points in flight (``cancel``: cancels them); a second cancels them. A worker that dies
-is retried once by the client (a scheduler's own retries come first:
+Points already in the journal (same key: the same run description, seed included) are
+skipped, so the same command resumes a stopped campaign. A first SIGINT stops submitting
+and waits for the points in flight (``cancel``: cancels them); a second cancels them. A
+worker that dies is retried once by the client (a scheduler's own retries come first:
 ``distributed.scheduler.allowed-failures``, 0 on the local cluster), then its point is
 recorded as failed.
 
