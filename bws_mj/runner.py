@@ -19,6 +19,7 @@ import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from bws_mj import estimate
@@ -30,6 +31,7 @@ from bws_mj.mcap.provenance import recorded_argv, reproducible, source_date_epoc
 from bws_mj.results import StreamedCsv, save_run, write_json
 from bws_mj.rundir import DiskFullError, RunDir, disk_full_errno, new_run_id
 from bws_mj.runspec import RunSpec, RunSpecError
+from controllers.registry import controller_class
 
 
 def run_and_save(
@@ -133,8 +135,13 @@ def _logger(spec: RunSpec, folder: Path, argv: Sequence[str] | None, hold_rows: 
         return None
     from bws_mj.mcap import VIZ_RATE_HZ, RunLogger
 
+    controller: Any = spec.controller
+    if spec.supervisor is not None and isinstance(controller, str):
+        # named as the supervised controller names itself (controllers.fall_arrest)
+        controller = SimpleNamespace(name=f"{controller}+{spec.supervisor}",
+                                     adaptive=controller_class(controller).adaptive)
     logger = RunLogger(folder / "run.mcap", params=spec.params, scenario=spec.scenario,
-                       controller=spec.controller, plant=spec.plant,
+                       controller=controller, plant=spec.plant,
                        plant_options=spec.run_plant_options(), argv=list(argv or []),
                        scene=True,
                        viz_rate_hz=VIZ_RATE_HZ if spec.viz_rate_hz is None else spec.viz_rate_hz,
