@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import BwsError
+from bws_mj.mcap import VIZ_RATE_HZ
 from bws_mj.params import ADAPTATION_LAWS, ROPE_PRESETS
 from bws_mj.plants import PLANTS
 from bws_mj.plants.mujoco.effects import CHOICES, EFFECTS
@@ -25,9 +26,6 @@ from bws_mj.rundesign import RunDesign, resolve_run
 from bws_mj.runspec import DEFAULT_LOG_RATE_HZ, RunSpec
 from bws_mj.scenarios import ALL_REFERENCES, COMPENSATIONS, Scenario
 from controllers import ALL_CONTROLLERS
-
-#: The rate of the 3D scene of `bws simulate` [Hz] (its --viz-rate default).
-VIZ_RATE_DEFAULT_HZ = 60.0
 
 
 class OptionError(BwsError):
@@ -56,7 +54,7 @@ OPTIONS: dict[str, Option] = {
     "duration": Option("rate", _SC.duration_s),
     "control_rate": Option("rate", None),
     "log_rate": Option("rate", DEFAULT_LOG_RATE_HZ),
-    "viz_rate": Option("rate", VIZ_RATE_DEFAULT_HZ),
+    "viz_rate": Option("rate", VIZ_RATE_HZ),  # bws simulate's --viz-rate default
     "params": Option("text", None),
     "seed": Option("int", 0),
     "force": Option("switch", False),
