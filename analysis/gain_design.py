@@ -70,6 +70,7 @@ from bws_mj.errors import ParameterError
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import ParamSet, load_params, shipped_gainsets
 from bws_mj.plants.lumped import LumpedPlant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers.paper import PaperController
 
@@ -319,8 +320,11 @@ def run(
     plant: Any = "lumped"
     if getattr(ctrl, "compiled", True) is False or not isinstance(controller, str):
         plant = LumpedPlant(params.device, 1.0 / rate_hz)
-    return simulate(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz,
-                    log_rate_hz=log_rate_hz, progress=False)
+    return simulate(
+        RunSpec.of(params, scenario, ctrl, plant=plant, control_rate_hz=rate_hz,
+                   log_rate_hz=log_rate_hz),
+        progress=False,
+    )
 
 
 def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool = True) -> dict[str, Any]:

@@ -26,6 +26,7 @@ from analysis.gain_design import (
 from bws_mj import stability as st
 from bws_mj.loop import simulate
 from bws_mj.params import ParamSet
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
 #: The MuJoCo plant's richer effects (bws_mj.plants.mujoco.effects.EFFECTS) evaluated one by one,
@@ -71,8 +72,11 @@ def evaluate_mujoco(
     for label, effects in (cases or MUJOCO_EFFECT_CASES).items():
         ctrl = st.build_controller(gs.controller_spec(), p, 1.0 / rate)
         plant = MujocoPlant(p, 1.0 / rate, seed=seed, **effects)
-        r = simulate(p, Scenario("constant", EVAL_COMPENSATION, duration_s), ctrl, plant=plant,
-                     control_rate_hz=rate, progress=False)
+        r = simulate(
+            RunSpec.of(p, Scenario("constant", EVAL_COMPENSATION, duration_s), ctrl, plant=plant,
+                       control_rate_hz=rate),
+            progress=False,
+        )
         m = r.metrics
         err, tq = m["max_force_error_N"], m["max_abs_torque_window_Nm"]
         rows.append({
