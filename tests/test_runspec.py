@@ -63,7 +63,7 @@ def test_the_key_changes_with_the_seed_and_every_parameter():
                 continue
             try:
                 params = ParamSet().replace({section: {name: value * 1.5 + 1}})
-            except Exception:  # noqa: S112 - a value its field refuses: not an override
+            except Exception:  # noqa: BLE001, S112 - a value its field refuses: not an override
                 continue
             key = spec.with_(params=params).key()
             assert key not in keys, f"{section}.{name}"

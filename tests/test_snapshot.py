@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bws_mj.loop import simulate
+from bws_mj.loop import RunSpec, simulate
 from bws_mj.loop.snapshot import from_vector, restore_state, save_state, state_vector
 from bws_mj.loop.stepping import ClosedLoop
 from bws_mj.params import ParamSet, load_params
@@ -45,7 +45,7 @@ def _round_trip(loop: ClosedLoop, save_s: float, run_s: float) -> tuple[np.ndarr
 
 
 def _simulated(params: ParamSet, sc: Scenario, controller, **kw) -> np.ndarray:
-    return simulate(params, sc, controller, progress=False, **kw).data
+    return simulate(RunSpec.of(params, sc, controller, **kw), progress=False).data
 
 
 @pytest.mark.parametrize("gainset,controller", [
@@ -129,3 +129,16 @@ def test_state_vector_round_trip_and_refusals():
                         control_rate_hz=2000.0)
     with pytest.raises(ValueError, match="state field"):
         restore_state(lumped.plant, saved)
+
+
+def test_a_loop_from_a_run_description_is_the_run_simulate_makes():
+    """ClosedLoop.from_spec builds the run simulate runs from the same description: the
+    same rows, bit for bit (the MuJoCo plant with noise and a seed; the rows of 0.2 s)."""
+    gs = load_params("rate_2khz")
+    spec = RunSpec.of(gs, Scenario("constant", "partial", 0.2), "model-based", plant="mujoco",
+                      plant_options={"force_noise": True, "seed": 7})
+    loop = ClosedLoop.from_spec(spec)
+    rows = loop.run(0.2)
+    ref = simulate(spec, progress=False)
+    assert loop.columns == ref.columns
+    assert np.array_equal(rows, ref.data)

@@ -19,11 +19,12 @@ import numpy as np
 
 from bws_mj.errors import ScenarioError
 from bws_mj.loop.period import GROUP_AT, N_COLS, N_STATE_COLS, new_signals
-from bws_mj.loop.simulate import DEFAULT_LOG_RATE_HZ, _driver, default_rate_hz
+from bws_mj.loop.simulate import DEFAULT_LOG_RATE_HZ, _controller, _driver, default_rate_hz
 from bws_mj.loop.snapshot import RunSnapshot, restore_state, save_state
 from bws_mj.loop.verdict import verdict_accumulator
 from bws_mj.params import ParamSet
 from bws_mj.plants import make_plant
+from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario, torso
 from bws_mj.signals import log_columns, row_columns
 from controllers import Controller, make_controller
@@ -71,6 +72,18 @@ class ClosedLoop:
                            if plant_cols else slice(0, len(self.columns)))
         self.period = 0
         self.diverged_at = -1
+
+    @classmethod
+    def from_spec(cls, spec: RunSpec) -> ClosedLoop:
+        """Returns the closed loop of a run description (:class:`bws_mj.runspec.RunSpec`:
+        its parameters, scenario, controller with its supervisor, plant and options, seed,
+        rates), built as :func:`bws_mj.loop.simulate` builds it."""
+        name = spec.controller_name
+        rate = (default_rate_hz(spec.params, name) if spec.control_rate_hz is None
+                else spec.control_rate_hz)
+        ctrl = _controller(spec, 1.0 / rate)
+        return cls(spec.params, spec.scenario, ctrl, plant=spec.plant, control_rate_hz=rate,
+                   log_rate_hz=spec.log_rate_hz, plant_options=spec.run_plant_options())
 
     @property
     def time_s(self) -> float:
