@@ -15,9 +15,13 @@ import numpy as np
 from analysis.identify_log import Log
 from bws_mj.params import ParamSet
 
-#: The lumped model's state x = [phi, x_w, phi', x_w'] [rad, m, rad/s, m/s]: the initial
-#: state's offsets the fit estimates with the parameters (nuisance parameters).
-STATE_NAMES = ("phi0", "x_w0", "phi_dot0", "x_w_dot0")
+#: The offsets of the initial state the fit estimates with the parameters (nuisance
+#: parameters): the first row's force [N] and force rate [N/s] (through x_w and x_w'), motor
+#: angle [rad] and speed [rad/s]. The first row's measurements carry the sensors' noise: an
+#: initial state taken from them as they are starts a transient of the trolley-2 mode that
+#: the noise model does not count (it put b_s's 95 % interval 3.6 sigma wide, see
+#: docs/guide/identify.md); estimated, its uncertainty enters the covariance.
+INITIAL_STATE = (("F0", "N"), ("F_dot0", "N/s"), ("phi0", "rad"), ("phi_dot0", "rad/s"))
 
 
 @dataclass(frozen=True)
@@ -144,9 +148,11 @@ def _simulate(Phi, G, x0, u, z, kl, bl, tau_c, v_rot, f_c, v_tr, period, out):  
             return
 
 
-def simulate(params: ParamSet, log: Log) -> np.ndarray:
+def simulate(params: ParamSet, log: Log, x0_offset: np.ndarray | None = None) -> np.ndarray:
     """Returns the model's [force N, motor angle rad, motor speed rad/s] at the log's rows,
-    shape (3, N), from the log's first row, driven by its torque and torso height."""
+    shape (3, N), from the log's first row (its force, force rate, motor angle and speed
+    plus ``x0_offset``, in the units of :data:`INITIAL_STATE`), driven by its torque and
+    torso height."""
     c = log.columns
     dev, idf = params.device, params.identify
     Phi, G = discretize(params, log.period_s)
@@ -156,13 +162,15 @@ def simulate(params: ParamSet, log: Log) -> np.ndarray:
     f0 = c["force_measured_N"][0]
     fd0 = c["force_rate_N_per_s"][0] if "force_rate_N_per_s" in c else (
         (c["force_measured_N"][1] - f0) / log.period_s)
+    off = np.zeros(4) if x0_offset is None else x0_offset
+    f0, fd0 = f0 + off[0], fd0 + off[1]
     bl = idf.rope_damping_ns_per_m
     # F = k_l (2 x_w - z) + b_l (2 x_w' - z'): x_w from F where the rope is a spring.
     xw0 = ((f0 - bl * (fd0 / kl)) / kl + z[0]) / 2.0 if bl > 0 else (f0 / kl + z[0]) / 2.0
     x0 = np.array([
-        c["motor_angle_rad"][0] if "motor_angle_rad" in c else 0.0,
+        (c["motor_angle_rad"][0] if "motor_angle_rad" in c else 0.0) + off[2],
         xw0,
-        c["motor_velocity_rad_per_s"][0] if "motor_velocity_rad_per_s" in c else 0.0,
+        (c["motor_velocity_rad_per_s"][0] if "motor_velocity_rad_per_s" in c else 0.0) + off[3],
         (fd0 / kl + dz0) / 2.0,
     ])
     out = np.empty((3, z.size))

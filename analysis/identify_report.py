@@ -14,17 +14,30 @@ import numpy as np
 
 from analysis.identify_fit import FitResult
 from analysis.identify_log import CHANNELS, Log
-from analysis.identify_model import FIT_PARAMS
 from bws_mj.params import ParamSet
+
+#: The model of each --plant, as identify.md names it.
+MODEL_TEXT = {
+    "lumped": ("the lumped plant, Eq. (1), with the [identify] terms; simulated open loop from "
+               "the first row (its state's offsets fitted with the parameters), driven by the "
+               "logged torque and torso height."),
+    "mujoco": ("the MuJoCo plant of the log (its effects), rolled out by mujoco.rollout from "
+               "the run's reset state, driven by the logged torque and torso height."),
+}
+#: How the 95 % intervals are computed (identify.md, identify.json).
+INTERVAL_METHOD = ("value +- 1.96 std, std the larger of the white-noise (J^T J)^-1 and the "
+                   "HAC (Newey-West, Bartlett window) sandwich of the weighted Jacobian at the "
+                   "optimum")
 
 
 def identified_toml(result: FitResult, log: Log, params_label: str) -> str:
     """Returns identified.toml: the sections of the fitted parameters, every field of each
     (the fitted ones with their 95 % interval and the run id as source), as a params file."""
     lo95, hi95 = result.interval()
-    fitted = {(FIT_PARAMS[n].section, FIT_PARAMS[n].field): i for i, n in enumerate(result.names)}
-    sections = sorted({FIT_PARAMS[n].section for n in result.names},
-                      key=lambda s: ("device", "identify").index(s))
+    table = result.table
+    fitted = {(table[n].section, table[n].field): i for i, n in enumerate(result.names)}
+    sections = sorted({table[n].section for n in result.names},
+                      key=lambda s: ("device", "multibody", "identify").index(s))
     meta = {(r["section"], r["name"]): r for r in ParamSet.describe()}
     lines = [
         f"# bws identify: parameters fitted to the log of run {log.run_id} ({log.source}).",
@@ -68,18 +81,25 @@ def write_report(result: FitResult, log: Log, out: Path, *, params_label: str,
         misfit = (f"the force residual ({result.rms['force']:.3g} N RMS) is over 3x the load "
                   f"cell's noise floor (identify.force_sigma_n = {floor:g} N): the model does "
                   "not match the log (a richer plant, friction the tanh law does not hold, or a "
-                  "local minimum: try other start values); the intervals count noise only and "
-                  "are too narrow; read the residual's spectrum")
+                  "local minimum: try other start values); the intervals count the residual's "
+                  "spread and colour, not the bias the missing effect gives the values; read "
+                  "the residual's spectrum")
     rep = {
         "run_id": log.run_id, "model_mismatch": misfit, "log": log.source, "rows": int(log.t.size),
         "window_s": [float(log.t[0]), float(log.t[-1])], "period_s": log.period_s,
         "converged": result.converged, "message": result.message, "evaluations": result.nfev,
         "wall_time_s": result.wall_s, "channels": result.channels, "sigma": result.sigma,
-        "rms_residual": result.rms,
+        "rms_residual": result.rms, "plant": result.plant,
+        "interval": {"method": INTERVAL_METHOD, "hac_lag_rows": result.hac_lag,
+                     "score_lag1_autocorrelation": result.rho1},
+        "initial_state": {k: {"offset": v, "std": sd, "unit": u}
+                          for k, (v, sd, u) in (result.initial_state or {}).items()},
         "parameters": {
-            n: {"section": FIT_PARAMS[n].section, "field": FIT_PARAMS[n].field,
-                "unit": FIT_PARAMS[n].unit, "start": float(result.start[i]),
+            n: {"section": result.table[n].section, "field": result.table[n].field,
+                "unit": result.table[n].unit, "start": float(result.start[i]),
                 "value": float(result.value[i]), "std": float(result.std[i]),
+                "std_white_noise": (None if result.std_white is None
+                                    else float(result.std_white[i])),
                 "ci95": [float(lo95[i]), float(hi95[i])],
                 "bounds": [float(result.low[i]), float(result.high[i])],
                 "at_bound": n in result.at_bound, "not_identified": result.weak.get(n)}
@@ -107,10 +127,12 @@ def _markdown(result: FitResult, log: Log, rep: dict[str, Any], figs: list[str])
         "# Identification",
         "",
         (f"Log: `{log.source}` (run {log.run_id}), {log.t.size} rows at {1 / log.period_s:g} Hz, "
-        f"t = {log.t[0]:g}..{log.t[-1]:g} s. Model: the lumped plant, Eq. (1), with the "
-        "[identify] terms; simulated open loop from the first row, driven by the logged torque "
-        "and torso height. Fit: scipy.optimize.least_squares (trf, box bounds), "
+        f"t = {log.t[0]:g}..{log.t[-1]:g} s. Model: {MODEL_TEXT[result.plant]} "
+        "Fit: scipy.optimize.least_squares (trf, box bounds), "
         f"{result.nfev} model evaluations, {result.wall_s:.2f} s: {result.message}"),
+        "",
+        (f"Intervals: {INTERVAL_METHOD}; the HAC lag window is {result.hac_lag} rows (the "
+         f"scores' lag-1 autocorrelation {result.rho1:.3f})."),
         "",
     ]
     if result.weak or rep.get("model_mismatch"):
@@ -134,7 +156,7 @@ def _markdown(result: FitResult, log: Log, rep: dict[str, Any], figs: list[str])
         "|---|---|---|---|---|---|---|",
     ]
     for i, n in enumerate(result.names):
-        fp = FIT_PARAMS[n]
+        fp = result.table[n]
         rel = 1.96 * result.std[i] / abs(result.value[i]) * 100 if result.value[i] else math.inf
         lines.append(
             f"| {n} | {fp.section}.{fp.field} [{fp.unit}] | {result.start[i]:.6g} | "

@@ -114,28 +114,55 @@ def test_targets_from_a_10s_chirp_with_1n_noise(chirp_run, tmp_path, capsys):
     assert rep["run_id"] in text and "95 % interval" in text
 
 
-def test_the_95_percent_intervals_hold_the_true_values(chirp_run):
-    """Each 95 % interval holds the value that made the log. One noise draw holds all four
-    with a probability of about 0.8, so three draws are fitted and each parameter must be
-    inside its interval in at least two (a correct interval fails this with p < 0.01)."""
-    clean, _ = chirp_run
-    base = idf.read_log(clean)
-    true = ParamSet().device
-    names, fields = ["k_l", "k_s", "b_s", "I_Z"], [
-        "rope_stiffness_n_per_m", "spring_stiffness_n_per_m", "spring_damping_ns_per_m",
-        "rotor_inertia_kgm2"]
-    v = np.array([getattr(true, f) for f in fields])
-    inside = np.zeros(4, int)
-    for seed in (1, 2, 3):
+def _coverage(base, names, draws, channels):
+    """Returns (d2 (draws,), inside (P,), fits) of fits of ``names`` to ``draws`` noise draws
+    (1 N RMS, seeds 500..) of the log ``base``: each draw's squared Mahalanobis distance of
+    the true values from the fit under its reported covariance, and how many draws' 95 %
+    intervals hold each true value."""
+    params = load_params("rate_5khz")
+    true = np.array([getattr(getattr(params, idf.FIT_PARAMS[n].section), idf.FIT_PARAMS[n].field)
+                     for n in names])
+    d2, inside, fits = [], np.zeros(len(names), int), []
+    for seed in range(draws):
         cols = dict(base.columns)
-        rng = np.random.default_rng(seed)
+        rng = np.random.default_rng(500 + seed)
         cols["force_measured_N"] = cols["force_measured_N"] + rng.normal(0.0, NOISE_N, base.t.size)
         log = idf.Log(t=base.t, columns=cols, period_s=base.period_s, run_id="test", source="test")
-        r = idf.fit(load_params("rate_5khz"), log, names)
+        r = idf.fit(params, log, names, channels=channels)
         lo, hi = r.interval()
-        assert np.all(np.abs(r.value - v) <= np.array([0.02, 0.02, 0.1, 0.1]) * v)
-        inside += (lo <= v) & (v <= hi)
-    assert np.all(inside >= 2), dict(zip(names, inside))
+        inside += (lo <= true) & (true <= hi)
+        cov = r.corr * np.outer(r.std, r.std)
+        e = r.value - true
+        d2.append(float(e @ np.linalg.solve(cov, e)))
+        fits.append(r)
+    return np.array(d2), inside, fits
+
+
+def test_the_95_percent_intervals_cover_the_true_values(chirp_run):
+    """Over 30 noise draws of a 1 s window of the chirp log (7-8 s: the sweep at 40-130 Hz,
+    around the trolley-2 mode), the reported covariance is the spread of the fitted values:
+    the sum of the draws' squared Mahalanobis distances is chi^2 with 30 x 4 degrees of
+    freedom (inside its 0.1-99.9 % quantiles, 78-174, for a correct covariance; intervals
+    half as wide give 4x the sum and fail, which the test checks too), and each 95 % interval
+    holds its true value in at least 24 of 30 draws (a correct interval fails that with
+    p = 0.003). The intervals before the initial state was fitted failed both: k_s inside
+    in 16 of 30, a sum of about 500."""
+    from scipy.stats import chi2
+
+    clean, _ = chirp_run
+    base = idf.read_log(clean, start_s=7.0, end_s=8.0)
+    names = ["k_l", "k_s", "b_s", "I_Z"]
+    d2, inside, fits = _coverage(base, names, 30, ["force"])
+    lo, hi = chi2.ppf([0.001, 0.999], d2.size * len(names))
+    assert lo < d2.sum() < hi, (d2.sum(), lo, hi)
+    assert not lo < 4.0 * d2.sum() < hi  # intervals half as wide: the check has the power
+    assert np.all(inside >= 24), dict(zip(names, inside))
+    # Each value within the issue's tolerances (2 % k_l, k_s; 10 % b_s, I_Z) in every draw.
+    dev = ParamSet().device
+    true = np.array([dev.rope_stiffness_n_per_m, dev.spring_stiffness_n_per_m,
+                     dev.spring_damping_ns_per_m, dev.rotor_inertia_kgm2])
+    err = np.abs(np.array([r.value for r in fits]) - true) / true
+    assert np.all(err <= np.array([0.02, 0.02, 0.1, 0.1])), err.max(axis=0)
 
 
 def test_intervals_shrink_with_a_longer_log(chirp_run):

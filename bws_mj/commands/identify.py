@@ -1,9 +1,10 @@
-"""bws identify: fit named parameters of the lumped plant to a logged run.
+"""bws identify: fit named parameters of the lumped or the MuJoCo plant to a logged run.
 
 Reads LOG (a run directory, its timeseries.csv or its run.mcap), simulates the lumped plant
-(Eq. (1) with the [identify] friction and damping terms) from the log's first row under the
-logged torque and torso height, and fits the --fit parameters to the logged rope force, motor
-angle and speed (scipy least_squares, box bounds). Writes DIR/identified.toml (a params file:
+(Eq. (1) with the [identify] friction and damping terms) from the log's first row, or with
+--plant mujoco rolls out the log's MuJoCo plant (mujoco.rollout) from the run's start, under
+the logged torque and torso height, and fits the --fit parameters to the logged rope force,
+motor angle and speed (scipy least_squares, box bounds). Writes DIR/identified.toml (a params file:
 each fitted value with its 95 % interval, the run id as its source), DIR/identify.md with the
 fit plots, the correlations and a warning naming each parameter the log does not excite, and
 DIR/identify.json. Exit 2: bad input; exit 3: the fit did not converge (nothing that looks
@@ -27,9 +28,13 @@ def add_parser(sub) -> None:
     p.add_argument("--params", type=Path, default=None, metavar="FILE",
                    help="start values and every parameter not fitted: a TOML file or a shipped "
                         "gain set (default: Table 1)")
+    p.add_argument("--plant", choices=("lumped", "mujoco"), default="lumped",
+                   help="the model fitted: the lumped plant (default), or the log's MuJoCo plant "
+                        "(a log of bws simulate --plant mujoco with the tendon rope)")
     p.add_argument("--fit", required=True, metavar="NAME[,NAME...]",
                    help="the parameters to fit: k_l, k_s, b_s, I_Z, b_Z, m_w (Table 1's), tau_c, "
-                        "F_c, b_w, b_l, delay ([identify]'s friction, damping and delay)")
+                        "F_c, b_w, b_l, delay ([identify]'s friction, damping and delay); with "
+                        "--plant mujoco: k_l, k_s, b_s, I_Z, b_Z, m_w, m_1, F_rail, tau_screw")
     p.add_argument("--bounds", default=None, metavar="NAME=LOW:HIGH[,...]",
                    help="boxes of fitted parameters (default: [start / r, start x r], r = "
                         "identify.bound_ratio; friction and damping [0, r x their typical size])")
@@ -60,14 +65,23 @@ def run(args: argparse.Namespace) -> int:
     if args.end is not None and args.end <= args.start:
         raise idf.IdentifyError(f"--end ({args.end:g} s) must be later than --start "
                                 f"({args.start:g} s)")
-    names = idf.parse_fit_names(args.fit)
+    table = idf.FIT_PARAMS
+    if args.plant == "mujoco":
+        from analysis import identify_mujoco
+
+        table = identify_mujoco.MUJOCO_FIT_PARAMS
+    names = idf.parse_fit_names(args.fit, table, args.plant)
     bounds = idf.parse_bounds(args.bounds, names)
     params = load_params(args.params)
-    idf.check_fit_params(params, names)
-    log = idf.read_log(args.log, start_s=args.start, end_s=args.end)
-    channels = idf.parse_channels(args.channels, log)
+    idf.check_fit_params(params, names, table)
     # Before --out is touched: a fit that does not converge (exit 3) writes nothing.
-    result = idf.fit(params, log, names, bounds, channels)
+    if args.plant == "mujoco":
+        result, log = identify_mujoco.fit_mujoco(params, args.log, names, bounds, args.channels,
+                                                 start_s=args.start, end_s=args.end)
+    else:
+        log = idf.read_log(args.log, start_s=args.start, end_s=args.end)
+        channels = idf.parse_channels(args.channels, log)
+        result = idf.fit(params, log, names, bounds, channels)
     label = "Table 1" if args.params is None else f"--params {str(args.params)!r}"
     with study_root(args.out, overwrite=args.overwrite) as out:
         rep = idf.write_report(result, log, out, params_label=label, plots=not args.no_plots)
@@ -75,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"identified from run {log.run_id} ({log.t.size} rows, {result.nfev} evaluations, "
           f"{result.wall_s:.2f} s): force RMS residual {result.rms['force']:.4g} N")
     for i, n in enumerate(names):
-        fp = idf.FIT_PARAMS[n]
+        fp = table[n]
         flag = "  NOT IDENTIFIED WELL" if n in result.weak else ""
         print(f"  {n} = {result.value[i]:.6g} {fp.unit}  (95 %: {lo[i]:.6g} .. {hi[i]:.6g})"
               f"{flag}")
