@@ -375,3 +375,88 @@ def test_round_trip_on_the_rich_model(tmp_path):
     m = json.loads((tmp_path / "verify" / "metrics.json").read_text())
     assert code in (0, 1) and m["verdict"] in ("ok", "degraded"), (code, m["verdict"])
     assert 0.0 < m["max_force_error_N"] <= 6.0, m["max_force_error_N"]
+
+
+# -- the MuJoCo plant (--plant mujoco) ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mujoco_friction_run(tmp_path_factory):
+    """A 0.7 s chirp log of the MuJoCo plant with friction (2 N on each rail, 0.02 N m on the
+    screw), the sweep over 0.6 s from 0.1 s on; and start values 2.5x off."""
+    root = tmp_path_factory.mktemp("ident_mj")
+    p = load_params("rate_5khz").replace(
+        {"reference": {"chirp_period_s": 0.6, "ident_settle_s": 0.1}})
+    pfile = root / "p.toml"
+    pfile.write_text(p.to_toml())
+    run = root / "run"
+    assert main(["simulate", "--plant", "mujoco", "--friction", "--reference", "chirp",
+                 "--params", str(pfile), "--duration", "0.7", "--log-rate", "5000",
+                 "--out", str(run)]) in (0, 1)
+    start = root / "start.toml"
+    start.write_text(p.replace({"multibody": {"rail_friction_n": 5.0,
+                                              "screw_friction_nm": 0.05}}).to_toml())
+    return run, pfile, start
+
+
+def test_the_mujoco_rollout_is_the_plant_s_run(mujoco_friction_run):
+    """mujoco.rollout of the log's plant under the logged torque and torso height
+    reproduces the compiled loop's run (two paths through the same MjModel)."""
+    from analysis import identify_mujoco as im
+
+    run, pfile, _ = mujoco_friction_run
+    log = idf.read_log(run)
+    opts = im._plant_options(log)
+    sim = im.MujocoRollout(log, opts, load_params(pfile))(load_params(pfile))
+    c = log.columns
+    # Within what the CSV's 10 significant digits of the torque leave.
+    assert np.max(np.abs(sim[0] - c["force_N"])) < 1e-3  # N, of a 200-400 N force
+    assert np.max(np.abs(sim[1] - c["motor_angle_rad"])) < 1e-6  # rad
+    assert np.max(np.abs(sim[2] - c["motor_velocity_rad_per_s"])) < 1e-3  # rad/s
+
+
+def test_the_mujoco_plant_s_friction_is_identified(mujoco_friction_run, tmp_path, capsys):
+    """--plant mujoco recovers MuJoCo's friction loss (2 N per rail, 0.02 N m on the screw)
+    from start values 2.5x off, each inside its 95 % interval; the lumped model's Coulomb
+    term cannot (MuJoCo's friction is a soft constraint, see docs/guide/identify.md)."""
+    run, _, start = mujoco_friction_run
+    out = tmp_path / "id"
+    code = main(["identify", str(run), "--plant", "mujoco", "--params", str(start),
+                 "--fit", "F_rail,tau_screw", "--out", str(out), "--no-plots"])
+    assert code == 0, capsys.readouterr().err
+    rep = json.loads((out / "identify.json").read_text())
+    assert rep["plant"] == "mujoco"
+    for name, v in (("F_rail", 2.0), ("tau_screw", 0.02)):
+        r = rep["parameters"][name]
+        assert abs(r["value"] - v) <= 0.01 * v, (name, r)
+        assert r["ci95"][0] <= v <= r["ci95"][1], (name, r)
+    fitted = load_params(out / "identified.toml")
+    assert fitted.multibody.rail_friction_n == pytest.approx(rep["parameters"]["F_rail"]["value"])
+
+
+def test_bad_input_of_the_mujoco_path_exits_2(chirp_run, mujoco_friction_run, tmp_path, capsys):
+    clean, _ = chirp_run
+    run, pfile, _ = mujoco_friction_run
+    out = str(tmp_path / "o")
+    code, err = _run([str(clean), "--plant", "mujoco", "--fit", "m_w", "--out", out], capsys)
+    assert code == 2 and "not of a MuJoCo plant run" in err
+    code, err = _run([str(run), "--plant", "mujoco", "--fit", "F_c", "--out", out], capsys)
+    assert code == 2 and "unknown parameter(s) F_c of the mujoco plant" in err and "F_rail" in err
+    sect = tmp_path / "sect"
+    shutil.copytree(run, sect)
+    m = json.loads((sect / "metrics.json").read_text())
+    m["plant_options"]["rope"] = "sectioned"
+    (sect / "metrics.json").write_text(json.dumps(m))
+    code, err = _run([str(sect), "--plant", "mujoco", "--params", str(pfile), "--fit", "m_w",
+                      "--out", out], capsys)
+    assert code == 2 and "sectioned rope" in err and "mj_step1 and mj_step2" in err
+    m["plant_options"]["rope"] = "tendon"
+    m["plant_options"]["rope_damping"] = True
+    (sect / "metrics.json").write_text(json.dumps(m))
+    code, err = _run([str(sect), "--plant", "mujoco", "--params", str(pfile), "--fit", "m_w",
+                      "--out", out], capsys)
+    assert code == 2 and "rope_damping" in err
+    code, err = _run([str(run), "--plant", "mujoco", "--params", str(pfile), "--fit", "m_w",
+                      "--start", "0.2", "--end", "0.1", "--out", out], capsys)
+    assert code == 2
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
