@@ -9,18 +9,20 @@ the logged rope force, motor angle and motor speed: an output-error fit by
 Jacobian) in parameters scaled by their start values.
 
 Each channel is weighted by 1 / sigma_c, sigma_c = max(the RMS of its residual after a first
-fit, its ``[identify]`` floor), and refitted; the covariance of the fitted parameters is
-(J^T J)^-1 of that weighted Jacobian at the optimum, the 95 % intervals +-1.96 of its standard
-deviations. They hold for white measurement noise and a model that can match the log: a
-log of another plant (model error) makes the residuals coloured and the intervals too narrow.
+fit, its ``[identify]`` floor), and refitted, the offsets of the initial state fitted with
+the parameters (the first row's measurements carry the sensors' noise). The std of each
+fitted parameter is the larger of the white-noise (J^T J)^-1 and a HAC (Newey-West) sandwich
+of that weighted Jacobian at the optimum; the 95 % intervals are +-1.96 std. They count the
+residual's spread and colour, not the bias a model error gives the values.
 
-Why not ``mujoco.sysid``: its rollouts and model modifiers act on an ``MjModel``; the lumped
-plant is not one (docs/guide/identify.md).
+``--plant mujoco`` (:mod:`analysis.identify_mujoco`) fits the log's MuJoCo plant itself,
+rolled out by ``mujoco.rollout``; why not ``mujoco.sysid``: docs/guide/identify.md.
 
 The parts: :mod:`analysis.identify_log` (reading the log, the errors),
 :mod:`analysis.identify_model` (the model and the parameters it knows),
 :mod:`analysis.identify_fit` (the fit and its covariance), :mod:`analysis.identify_report`
-(identified.toml, identify.md, identify.json); this module gathers their public names.
+(identified.toml, identify.md, identify.json); this module gathers the public names of the
+lumped path.
 """
 
 from __future__ import annotations

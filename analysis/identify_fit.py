@@ -366,8 +366,9 @@ def _lag_window(scores: np.ndarray) -> tuple[int, float]:
 
 def _not_converged(res: Any, names: list[str], value: np.ndarray, nfev_max: int,
                    table: dict[str, Any]) -> None:
-    why = ("it spent its budget of model evaluations (identify.max_evaluations x (n + 1) "
-           f"= {nfev_max})" if res.status == 0 else f"scipy: {res.message}")
+    why = ("it spent its budget of model evaluations (identify.max_evaluations x (n + 1), n "
+           f"the parameters and the initial state's offsets fitted: {nfev_max})"
+           if res.status == 0 else f"scipy: {res.message}")
     best = ", ".join(f"{n} = {v:.6g} {table[n].unit}" for n, v in zip(names, value))
     raise NotConvergedError(
         f"the fit of {', '.join(names)} did not converge: {why}; the best point reached: "

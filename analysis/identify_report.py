@@ -84,8 +84,19 @@ def write_report(result: FitResult, log: Log, out: Path, *, params_label: str,
                   "local minimum: try other start values); the intervals count the residual's "
                   "spread and colour, not the bias the missing effect gives the values; read "
                   "the residual's spectrum")
+    friction = None
+    coulomb = [n for n in ("tau_c", "F_c") if n in result.names]
+    if misfit and result.plant == "lumped" and coulomb:
+        friction = (f"{' and '.join(coulomb)} absorb part of the mismatch: on a chirp of the "
+                    "MuJoCo plant with --friction, the lumped friction law with the plant's own "
+                    "values leaves 1.9 N RMS (0.04 N without friction) and the fit gives "
+                    "F_c = 3.3 N for 2 N (its tanh of the speed, applied once per row, cannot "
+                    "stick at a velocity reversal: the likely cause); do not read them as the "
+                    "device's friction (a log of the MuJoCo plant: --plant mujoco --fit "
+                    "F_rail,tau_screw)")
     rep = {
-        "run_id": log.run_id, "model_mismatch": misfit, "log": log.source, "rows": int(log.t.size),
+        "run_id": log.run_id, "model_mismatch": misfit, "friction_warning": friction,
+        "log": log.source, "rows": int(log.t.size),
         "window_s": [float(log.t[0]), float(log.t[-1])], "period_s": log.period_s,
         "converged": result.converged, "message": result.message, "evaluations": result.nfev,
         "wall_time_s": result.wall_s, "channels": result.channels, "sigma": result.sigma,
@@ -139,6 +150,9 @@ def _markdown(result: FitResult, log: Log, rep: dict[str, Any], figs: list[str])
         lines += ["## Warnings", ""]
         if rep.get("model_mismatch"):
             lines.append(f"- **The model does not match the log**: {rep['model_mismatch']}.")
+        if rep.get("friction_warning"):
+            lines.append(f"- **The friction terms are not the device's**: "
+                         f"{rep['friction_warning']}.")
         for n, why in result.weak.items():
             lines.append(f"- **{n} is not excited enough by this log to identify it**: {why}.")
         lines.append("")

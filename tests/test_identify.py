@@ -432,6 +432,15 @@ def test_the_mujoco_plant_s_friction_is_identified(mujoco_friction_run, tmp_path
         assert r["ci95"][0] <= v <= r["ci95"][1], (name, r)
     fitted = load_params(out / "identified.toml")
     assert fitted.multibody.rail_friction_n == pytest.approx(rep["parameters"]["F_rail"]["value"])
+    # The lumped fit of the same log leaves a mismatch, and the report says the friction
+    # terms are not the device's.
+    code = main(["identify", str(run), "--params", str(start), "--fit", "tau_c,F_c",
+                 "--channels", "force", "--start", "0.1", "--out", str(tmp_path / "lp"),
+                 "--no-plots"])
+    rep = json.loads((tmp_path / "lp" / "identify.json").read_text())
+    assert code == 0 and rep["model_mismatch"] and "--plant mujoco" in rep["friction_warning"]
+    md = (tmp_path / "lp" / "identify.md").read_text()
+    assert "The friction terms are not the device's" in md
 
 
 def test_bad_input_of_the_mujoco_path_exits_2(chirp_run, mujoco_friction_run, tmp_path, capsys):

@@ -98,5 +98,7 @@ def run(args: argparse.Namespace) -> int:
               f"{why}", file=sys.stderr)
     if rep.get("model_mismatch"):
         print(f"bws identify: warning: {rep['model_mismatch']}", file=sys.stderr)
+    if rep.get("friction_warning"):
+        print(f"bws identify: warning: {rep['friction_warning']}", file=sys.stderr)
     print(f"-> {args.out}/identified.toml, {args.out}/identify.md", file=sys.stderr)
     return 0

@@ -86,7 +86,8 @@ class IdentifyParams:
     max_evaluations: float = _f(
         200.0, "-",
         "the fit's budget of model evaluations per parameter (scipy least_squares max_nfev = "
-        "this x (n + 1)); a fit that spends it is not converged (exit 3)",
+        "this x (n + 1), n the parameters and the initial state's offsets fitted); a fit that "
+        "spends it is not converged (exit 3)",
     )
 
     def __post_init__(self) -> None:
