@@ -43,7 +43,8 @@ def identified_toml(result: FitResult, log: Log, params_label: str) -> str:
         f"# bws identify: parameters fitted to the log of run {log.run_id} ({log.source}).",
         f"# Start values and every field not fitted: {params_label}. Converged: {result.message}",
         "# A params file: bws simulate --params identified.toml. Intervals: 95 %, from the",
-        "# weighted Jacobian at the optimum (white noise, the model able to match the log).",
+        "# weighted Jacobian at the optimum (the larger of the white-noise and the HAC std;",
+        "# the residual's spread and colour, not a model error's bias).",
     ]
     for s in sections:
         lines.append(f"[{s}]")
