@@ -11,7 +11,7 @@ white-noise and HAC std, see docs/guide/identify.md) and with the white-noise fo
 alone. The log's first-row noise enters the fit's initial state (estimated with it).
 
 Usage: .venv/bin/python benchmarks/coverage_identify.py [--draws 20] [--duration 10]
-       [--fit k_l,k_s,b_s,I_Z] [--channels "force;force,angle,speed"]
+       [--fit k_l,k_s,b_s,I_Z] [--channels "force;force,angle,speed"] [--seed0 1000]
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from bws_mj.params import load_params  # noqa: E402
 
 
 def _draws(base: idf.Log, params, names: list[str], channels: list[str], draws: int,
-           noise_n: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+           noise_n: float, seed0: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Returns (errors over the reported std, ... over the white-noise std, HAC lags, s/fit)."""
     true = np.array([getattr(getattr(params, idf.FIT_PARAMS[n].section),
                              idf.FIT_PARAMS[n].field) for n in names])
@@ -42,7 +42,7 @@ def _draws(base: idf.Log, params, names: list[str], channels: list[str], draws: 
     t0 = time.perf_counter()
     for seed in range(draws):
         cols = dict(base.columns)
-        rng = np.random.default_rng(1000 + seed)
+        rng = np.random.default_rng(seed0 + seed)
         cols["force_measured_N"] = cols["force_measured_N"] + rng.normal(0.0, noise_n,
                                                                          base.t.size)
         log = idf.Log(t=base.t, columns=cols, period_s=base.period_s, run_id="bench",
@@ -61,6 +61,7 @@ def main_(argv: list[str] | None = None) -> None:
     ap.add_argument("--fit", default="k_l,k_s,b_s,I_Z")
     ap.add_argument("--channels", default="force;force,angle,speed")
     ap.add_argument("--noise", type=float, default=1.0, help="RMS force noise [N]")
+    ap.add_argument("--seed0", type=int, default=1000, help="the first draw's seed")
     args = ap.parse_args(argv)
     names = args.fit.split(",")
     print(f"load average: {os.getloadavg()}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
@@ -76,7 +77,8 @@ def main_(argv: list[str] | None = None) -> None:
         base = idf.read_log(f"{tmp}/clean")
     for chs in args.channels.split(";"):
         channels = chs.split(",")
-        z, zw, lags, per = _draws(base, params, names, channels, args.draws, args.noise)
+        z, zw, lags, per = _draws(base, params, names, channels, args.draws, args.noise,
+                                 args.seed0)
         print(f"channels {chs}: {per:.2f} s per fit, HAC lag window median {np.median(lags):g} "
               "rows")
         for label, zz in (("reported", z), ("white-noise only", zw)):
