@@ -114,7 +114,19 @@ def test_targets_from_a_10s_chirp_with_1n_noise(chirp_run, tmp_path, capsys):
     assert rep["run_id"] in text and "95 % interval" in text
 
 
-def _coverage(base, names, draws, channels):
+def _white(rng, n):
+    return rng.normal(0.0, NOISE_N, n)
+
+
+def _coloured(rng, n, rho=0.8):
+    """Returns AR(1) noise of 1 N RMS, e[k] = rho e[k-1] + w[k] (a load cell's filter)."""
+    from scipy.signal import lfilter
+
+    w = rng.normal(0.0, NOISE_N * np.sqrt(1.0 - rho * rho), n + 500)
+    return lfilter([1.0], [1.0, -rho], w)[500:]
+
+
+def _coverage(base, names, draws, channels, noise=_white):
     """Returns (d2 (draws,), inside (P,), fits) of fits of ``names`` to ``draws`` noise draws
     (1 N RMS, seeds 500..) of the log ``base``: each draw's squared Mahalanobis distance of
     the true values from the fit under its reported covariance, and how many draws' 95 %
@@ -126,7 +138,7 @@ def _coverage(base, names, draws, channels):
     for seed in range(draws):
         cols = dict(base.columns)
         rng = np.random.default_rng(500 + seed)
-        cols["force_measured_N"] = cols["force_measured_N"] + rng.normal(0.0, NOISE_N, base.t.size)
+        cols["force_measured_N"] = cols["force_measured_N"] + noise(rng, base.t.size)
         log = idf.Log(t=base.t, columns=cols, period_s=base.period_s, run_id="test", source="test")
         r = idf.fit(params, log, names, channels=channels)
         lo, hi = r.interval()
@@ -163,6 +175,32 @@ def test_the_95_percent_intervals_cover_the_true_values(chirp_run):
                      dev.spring_damping_ns_per_m, dev.rotor_inertia_kgm2])
     err = np.abs(np.array([r.value for r in fits]) - true) / true
     assert np.all(err <= np.array([0.02, 0.02, 0.1, 0.1])), err.max(axis=0)
+
+
+def test_coloured_noise_widens_the_intervals_as_much_as_it_should(chirp_run):
+    """AR(1) force noise (rho = 0.8, 1 N RMS: 9x the white noise's power at low frequency):
+    the reported (HAC) covariance holds the spread of 30 draws (the chi^2 and coverage
+    checks above); the white-noise formula alone does not (its squared errors over its
+    variances sum to about 6-9 per parameter and draw, not 1)."""
+    from scipy.stats import chi2
+
+    clean, _ = chirp_run
+    base = idf.read_log(clean, start_s=7.0, end_s=8.0)
+    names = ["k_l", "k_s", "b_s", "I_Z"]
+    d2, inside, fits = _coverage(base, names, 30, ["force"], noise=_coloured)
+    lo, hi = chi2.ppf([0.001, 0.999], d2.size * len(names))
+    assert lo < d2.sum() < hi, (d2.sum(), lo, hi)
+    assert np.all(inside >= 24), dict(zip(names, inside))
+    assert all(r.hac_lag > 10 and np.all(r.std > 1.5 * r.std_white) for r in fits)
+    true = _true(names)
+    white = sum(float(np.sum((r.value - true) ** 2 / r.std_white ** 2)) for r in fits)
+    assert white > 2.0 * hi, white  # the white-noise intervals alone: far too narrow
+
+
+def _true(names):
+    p = ParamSet()
+    return np.array([getattr(getattr(p, idf.FIT_PARAMS[n].section), idf.FIT_PARAMS[n].field)
+                     for n in names])
 
 
 def test_intervals_shrink_with_a_longer_log(chirp_run):
