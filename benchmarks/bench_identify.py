@@ -8,6 +8,11 @@ machine), and the accuracy and interval coverage of the fit.
 3. With ``--seeds N``: N noise draws fitted (force channel and all channels), the share of
    draws whose 95 % interval holds the true value, per parameter.
 
+On the shared 2-core machine, OpenBLAS's threads contend in scipy's trust-region SVD of the
+(3 x 50 000) x 10 Jacobian: 2026-12-24, load 7-8, wall 33.5 s (CPU 17.2 s) with the default
+threads, 5.05 s (CPU 3.38 s) with OPENBLAS_NUM_THREADS=1 (before the initial state was
+fitted: 11.7 s and 3.97 s).
+
 Usage: .venv/bin/python benchmarks/bench_identify.py [--seeds 0]
 """
 
