@@ -114,28 +114,93 @@ def test_targets_from_a_10s_chirp_with_1n_noise(chirp_run, tmp_path, capsys):
     assert rep["run_id"] in text and "95 % interval" in text
 
 
-def test_the_95_percent_intervals_hold_the_true_values(chirp_run):
-    """Each 95 % interval holds the value that made the log. One noise draw holds all four
-    with a probability of about 0.8, so three draws are fitted and each parameter must be
-    inside its interval in at least two (a correct interval fails this with p < 0.01)."""
-    clean, _ = chirp_run
-    base = idf.read_log(clean)
-    true = ParamSet().device
-    names, fields = ["k_l", "k_s", "b_s", "I_Z"], [
-        "rope_stiffness_n_per_m", "spring_stiffness_n_per_m", "spring_damping_ns_per_m",
-        "rotor_inertia_kgm2"]
-    v = np.array([getattr(true, f) for f in fields])
-    inside = np.zeros(4, int)
-    for seed in (1, 2, 3):
+def _white(rng, n):
+    return rng.normal(0.0, NOISE_N, n)
+
+
+def _coloured(rng, n, rho=0.8):
+    """Returns AR(1) noise of 1 N RMS, e[k] = rho e[k-1] + w[k] (a load cell's filter)."""
+    from scipy.signal import lfilter
+
+    w = rng.normal(0.0, NOISE_N * np.sqrt(1.0 - rho * rho), n + 500)
+    return lfilter([1.0], [1.0, -rho], w)[500:]
+
+
+def _coverage(base, names, draws, channels, noise=_white):
+    """Returns (d2 (draws,), inside (P,), fits) of fits of ``names`` to ``draws`` noise draws
+    (1 N RMS, seeds 500..) of the log ``base``: each draw's squared Mahalanobis distance of
+    the true values from the fit under its reported covariance, and how many draws' 95 %
+    intervals hold each true value."""
+    params = load_params("rate_5khz")
+    true = np.array([getattr(getattr(params, idf.FIT_PARAMS[n].section), idf.FIT_PARAMS[n].field)
+                     for n in names])
+    d2, inside, fits = [], np.zeros(len(names), int), []
+    for seed in range(draws):
         cols = dict(base.columns)
-        rng = np.random.default_rng(seed)
-        cols["force_measured_N"] = cols["force_measured_N"] + rng.normal(0.0, NOISE_N, base.t.size)
+        rng = np.random.default_rng(500 + seed)
+        cols["force_measured_N"] = cols["force_measured_N"] + noise(rng, base.t.size)
         log = idf.Log(t=base.t, columns=cols, period_s=base.period_s, run_id="test", source="test")
-        r = idf.fit(load_params("rate_5khz"), log, names)
+        r = idf.fit(params, log, names, channels=channels)
         lo, hi = r.interval()
-        assert np.all(np.abs(r.value - v) <= np.array([0.02, 0.02, 0.1, 0.1]) * v)
-        inside += (lo <= v) & (v <= hi)
-    assert np.all(inside >= 2), dict(zip(names, inside))
+        inside += (lo <= true) & (true <= hi)
+        cov = r.corr * np.outer(r.std, r.std)
+        e = r.value - true
+        d2.append(float(e @ np.linalg.solve(cov, e)))
+        fits.append(r)
+    return np.array(d2), inside, fits
+
+
+def test_the_95_percent_intervals_cover_the_true_values(chirp_run):
+    """Over 30 noise draws of a 1 s window of the chirp log (7-8 s: the sweep at 40-130 Hz,
+    around the trolley-2 mode), the reported covariance is the spread of the fitted values:
+    the sum of the draws' squared Mahalanobis distances is chi^2 with 30 x 4 degrees of
+    freedom (inside its 0.1-99.9 % quantiles, 78-174, for a correct covariance; intervals
+    half as wide give 4x the sum and fail, which the test checks too), and each 95 % interval
+    holds its true value in at least 24 of 30 draws (a correct interval fails that with
+    p = 0.003). The intervals before the initial state was fitted failed both: k_s inside
+    in 16 of 30, a sum of about 500."""
+    from scipy.stats import chi2
+
+    clean, _ = chirp_run
+    base = idf.read_log(clean, start_s=7.0, end_s=8.0)
+    names = ["k_l", "k_s", "b_s", "I_Z"]
+    d2, inside, fits = _coverage(base, names, 30, ["force"])
+    lo, hi = chi2.ppf([0.001, 0.999], d2.size * len(names))
+    assert lo < d2.sum() < hi, (d2.sum(), lo, hi)
+    assert not lo < 4.0 * d2.sum() < hi  # intervals half as wide: the check has the power
+    assert np.all(inside >= 24), dict(zip(names, inside))
+    # Each value within the issue's tolerances (2 % k_l, k_s; 10 % b_s, I_Z) in every draw.
+    dev = ParamSet().device
+    true = np.array([dev.rope_stiffness_n_per_m, dev.spring_stiffness_n_per_m,
+                     dev.spring_damping_ns_per_m, dev.rotor_inertia_kgm2])
+    err = np.abs(np.array([r.value for r in fits]) - true) / true
+    assert np.all(err <= np.array([0.02, 0.02, 0.1, 0.1])), err.max(axis=0)
+
+
+def test_coloured_noise_widens_the_intervals_as_much_as_it_should(chirp_run):
+    """AR(1) force noise (rho = 0.8, 1 N RMS: 9x the white noise's power at low frequency):
+    the reported (HAC) covariance holds the spread of 30 draws (the chi^2 and coverage
+    checks above); the white-noise formula alone does not (its squared errors over its
+    variances sum to about 6-9 per parameter and draw, not 1)."""
+    from scipy.stats import chi2
+
+    clean, _ = chirp_run
+    base = idf.read_log(clean, start_s=7.0, end_s=8.0)
+    names = ["k_l", "k_s", "b_s", "I_Z"]
+    d2, inside, fits = _coverage(base, names, 30, ["force"], noise=_coloured)
+    lo, hi = chi2.ppf([0.001, 0.999], d2.size * len(names))
+    assert lo < d2.sum() < hi, (d2.sum(), lo, hi)
+    assert np.all(inside >= 24), dict(zip(names, inside))
+    assert all(r.hac_lag > 10 and np.all(r.std > 1.5 * r.std_white) for r in fits)
+    true = _true(names)
+    white = sum(float(np.sum((r.value - true) ** 2 / r.std_white ** 2)) for r in fits)
+    assert white > 2.0 * hi, white  # the white-noise intervals alone: far too narrow
+
+
+def _true(names):
+    p = ParamSet()
+    return np.array([getattr(getattr(p, idf.FIT_PARAMS[n].section), idf.FIT_PARAMS[n].field)
+                     for n in names])
 
 
 def test_intervals_shrink_with_a_longer_log(chirp_run):
@@ -348,3 +413,97 @@ def test_round_trip_on_the_rich_model(tmp_path):
     m = json.loads((tmp_path / "verify" / "metrics.json").read_text())
     assert code in (0, 1) and m["verdict"] in ("ok", "degraded"), (code, m["verdict"])
     assert 0.0 < m["max_force_error_N"] <= 6.0, m["max_force_error_N"]
+
+
+# -- the MuJoCo plant (--plant mujoco) ----------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def mujoco_friction_run(tmp_path_factory):
+    """A 0.7 s chirp log of the MuJoCo plant with friction (2 N on each rail, 0.02 N m on the
+    screw), the sweep over 0.6 s from 0.1 s on; and start values 2.5x off."""
+    root = tmp_path_factory.mktemp("ident_mj")
+    p = load_params("rate_5khz").replace(
+        {"reference": {"chirp_period_s": 0.6, "ident_settle_s": 0.1}})
+    pfile = root / "p.toml"
+    pfile.write_text(p.to_toml())
+    run = root / "run"
+    assert main(["simulate", "--plant", "mujoco", "--friction", "--reference", "chirp",
+                 "--params", str(pfile), "--duration", "0.7", "--log-rate", "5000",
+                 "--out", str(run)]) in (0, 1)
+    start = root / "start.toml"
+    start.write_text(p.replace({"multibody": {"rail_friction_n": 5.0,
+                                              "screw_friction_nm": 0.05}}).to_toml())
+    return run, pfile, start
+
+
+def test_the_mujoco_rollout_is_the_plant_s_run(mujoco_friction_run):
+    """mujoco.rollout of the log's plant under the logged torque and torso height
+    reproduces the compiled loop's run (two paths through the same MjModel)."""
+    from analysis import identify_mujoco as im
+
+    run, pfile, _ = mujoco_friction_run
+    log = idf.read_log(run)
+    opts = im._plant_options(log)
+    sim = im.MujocoRollout(log, opts, load_params(pfile))(load_params(pfile))
+    c = log.columns
+    # Within what the CSV's 10 significant digits of the torque leave.
+    assert np.max(np.abs(sim[0] - c["force_N"])) < 1e-3  # N, of a 200-400 N force
+    assert np.max(np.abs(sim[1] - c["motor_angle_rad"])) < 1e-6  # rad
+    assert np.max(np.abs(sim[2] - c["motor_velocity_rad_per_s"])) < 1e-3  # rad/s
+
+
+def test_the_mujoco_plant_s_friction_is_identified(mujoco_friction_run, tmp_path, capsys):
+    """--plant mujoco recovers MuJoCo's friction loss (2 N per rail, 0.02 N m on the screw)
+    from start values 2.5x off, each inside its 95 % interval; the lumped model's Coulomb
+    term cannot (MuJoCo's friction is a soft constraint, see docs/guide/identify.md)."""
+    run, _, start = mujoco_friction_run
+    out = tmp_path / "id"
+    code = main(["identify", str(run), "--plant", "mujoco", "--params", str(start),
+                 "--fit", "F_rail,tau_screw", "--out", str(out), "--no-plots"])
+    assert code == 0, capsys.readouterr().err
+    rep = json.loads((out / "identify.json").read_text())
+    assert rep["plant"] == "mujoco"
+    for name, v in (("F_rail", 2.0), ("tau_screw", 0.02)):
+        r = rep["parameters"][name]
+        assert abs(r["value"] - v) <= 0.01 * v, (name, r)
+        assert r["ci95"][0] <= v <= r["ci95"][1], (name, r)
+    fitted = load_params(out / "identified.toml")
+    assert fitted.multibody.rail_friction_n == pytest.approx(rep["parameters"]["F_rail"]["value"])
+    # The lumped fit of the same log leaves a mismatch, and the report says the friction
+    # terms are not the device's.
+    code = main(["identify", str(run), "--params", str(start), "--fit", "tau_c,F_c",
+                 "--channels", "force", "--start", "0.1", "--out", str(tmp_path / "lp"),
+                 "--no-plots"])
+    rep = json.loads((tmp_path / "lp" / "identify.json").read_text())
+    assert code == 0 and rep["model_mismatch"] and "--plant mujoco" in rep["friction_warning"]
+    md = (tmp_path / "lp" / "identify.md").read_text()
+    assert "The friction terms are not the device's" in md
+
+
+def test_bad_input_of_the_mujoco_path_exits_2(chirp_run, mujoco_friction_run, tmp_path, capsys):
+    clean, _ = chirp_run
+    run, pfile, _ = mujoco_friction_run
+    out = str(tmp_path / "o")
+    code, err = _run([str(clean), "--plant", "mujoco", "--fit", "m_w", "--out", out], capsys)
+    assert code == 2 and "not of a MuJoCo plant run" in err
+    code, err = _run([str(run), "--plant", "mujoco", "--fit", "F_c", "--out", out], capsys)
+    assert code == 2 and "unknown parameter(s) F_c of the mujoco plant" in err and "F_rail" in err
+    sect = tmp_path / "sect"
+    shutil.copytree(run, sect)
+    m = json.loads((sect / "metrics.json").read_text())
+    m["plant_options"]["rope"] = "sectioned"
+    (sect / "metrics.json").write_text(json.dumps(m))
+    code, err = _run([str(sect), "--plant", "mujoco", "--params", str(pfile), "--fit", "m_w",
+                      "--out", out], capsys)
+    assert code == 2 and "sectioned rope" in err and "mj_step1 and mj_step2" in err
+    m["plant_options"]["rope"] = "tendon"
+    m["plant_options"]["rope_damping"] = True
+    (sect / "metrics.json").write_text(json.dumps(m))
+    code, err = _run([str(sect), "--plant", "mujoco", "--params", str(pfile), "--fit", "m_w",
+                      "--out", out], capsys)
+    assert code == 2 and "rope_damping" in err
+    code, err = _run([str(run), "--plant", "mujoco", "--params", str(pfile), "--fit", "m_w",
+                      "--start", "0.2", "--end", "0.1", "--out", out], capsys)
+    assert code == 2
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
