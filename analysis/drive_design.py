@@ -345,6 +345,7 @@ def simulate_mujoco(design: Design, *, duration_s: float = 20.0, seed: int = 0
     compensation, one row per rope model."""
     from bws_mj.loop import simulate as run_loop
     from bws_mj.plants.mujoco.plant import MujocoPlant
+    from bws_mj.runspec import RunSpec
     from bws_mj.scenarios import Scenario
     from controllers import make_controller
 
@@ -355,8 +356,8 @@ def simulate_mujoco(design: Design, *, duration_s: float = 20.0, seed: int = 0
                                "measurement_delay": s.delay_periods >= 1}
         plant = MujocoPlant(design.params, 1.0 / s.control_rate_hz, seed=seed, **eff)
         ctrl = make_controller(design.controller, design.params, 1.0 / s.control_rate_hz)
-        r = run_loop(design.params, Scenario("constant", "partial", duration_s), ctrl,
-                     plant=plant, control_rate_hz=s.control_rate_hz, progress=False)
+        r = run_loop(RunSpec.of(design.params, Scenario("constant", "partial", duration_s), ctrl,
+                                plant=plant, control_rate_hz=s.control_rate_hz), progress=False)
         m = r.metrics
         rows.append({"rope": rope, "effects": eff, "ended": m["ended"],
                      "max_force_error_n": m.get("max_force_error_N"),

@@ -58,12 +58,17 @@ class _SimThread:
 
     def __init__(self) -> None:
         self.blocked_s = 0.0
-        try:
-            from bws_mj.loop import simulate as sim_mod
+        try:  # the writer thread's class: bws_mj.loop.chunks (older trees: loop.simulate)
+            from bws_mj.loop.chunks import RowWriter
 
-            self._cls = sim_mod._RowWriter
-        except (ImportError, AttributeError):  # an older tree without the writer thread
-            self._cls = None
+            self._cls = RowWriter
+        except ImportError:
+            try:
+                import importlib
+
+                self._cls = importlib.import_module("bws_mj.loop.simulate")._RowWriter
+            except (ImportError, AttributeError):  # an older tree without the writer thread
+                self._cls = None
         if self._cls is not None:
             orig = self._cls._wait
 
