@@ -28,9 +28,9 @@ from scipy.stats import binom
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from analysis import identify as idf  # noqa: E402
-from bws_mj.cli import main  # noqa: E402
-from bws_mj.params import load_params  # noqa: E402
+from analysis import identify as idf
+from bws_mj.cli import main
+from bws_mj.params import load_params
 
 
 def _draws(base: idf.Log, params, names: list[str], channels: list[str], draws: int,
