@@ -28,7 +28,7 @@ import numpy as np
 
 from analysis.report import Figures, markdown, na, table, verdict_cell, write_report
 from bws_mj.loop import RunResult, simulate
-from bws_mj.params import ParamSet, load_params
+from bws_mj.params import DEFAULTS, ParamSet, load_params
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import make_controller
@@ -41,20 +41,20 @@ MISMATCH_SETS = {
 }
 STIFFNESS_FACTORS = (0.5, 0.75, 1.0, 1.5, 2.0)
 COMPENSATION = "partial"
-DURATION_S = 20.0
+DURATION_S = DEFAULTS.run.duration_s
 #: The rope estimates and how each depends on k_l: a_i proportional to k_l ** power.
 ROPE_ESTIMATES = {2: -1.0, 5: -1.0, 7: -1.0}
 #: Simulated time [s] of the settling runs (lumped plant, the design scenario).
 SETTLE_DURATION_S = 120.0
 LONG_SETS = ("adaptive_1khz", "adaptive_2khz", "adaptive_5khz")
-LONG_DURATION_S = 600.0
+LONG_DURATION_S = DEFAULTS.design_targets.long_duration_s
 #: Windows [s] of the long-run check: the first minute after settling, and the last minute.
 FIRST_MINUTE = (5.0, 65.0)
 #: Effects of the MuJoCo plant in the long runs (every realistic one).
 MUJOCO_EFFECTS = {"trolley1_mass": True, "friction": True, "rope_damping": True,
                   "torque_limit": True, "force_noise": True, "force_quantization": True,
                   "measurement_delay": True, "compliant": True}
-MUJOCO_SUBSTEPS = 10
+MUJOCO_SUBSTEPS = int(DEFAULTS.design_targets.mujoco_substeps)
 
 
 def _with_rope(p: ParamSet, factor: float) -> ParamSet:
@@ -109,7 +109,7 @@ def mismatch(factors: tuple[float, ...] = STIFFNESS_FACTORS, *, duration_s: floa
 
 #: Targets of issue 15 on the MuJoCo plant with every effect: set -> max |error| after 5 s [N].
 TARGETS_N = {"adaptive_1khz": 15.0, "adaptive_2khz": 9.0, "adaptive_5khz": 9.0}
-TORQUE_TARGET_NM = 5.0
+TORQUE_TARGET_NM = DEFAULTS.design_targets.max_torque_nm
 
 
 def paper_structure_2khz() -> ParamSet:

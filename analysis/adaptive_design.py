@@ -38,7 +38,7 @@ import numpy as np
 
 from bws_mj import stability as st
 from bws_mj.loop import RunResult, simulate
-from bws_mj.params import ParamSet, load_params
+from bws_mj.params import DEFAULTS, ParamSet, load_params
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers import kernel, make_controller
@@ -48,7 +48,7 @@ from controllers.paper import PaperController
 #: Designed time [s] in which an estimate could cross its initial error at the gait's excitation.
 SETTLE_TAU_S = 5.0
 DESIGN_COMPENSATION = "partial"
-DESIGN_DURATION_S = 20.0
+DESIGN_DURATION_S = DEFAULTS.run.duration_s
 #: Window [s] of the RMS of the excitation and of the error figures.
 WINDOW_START_S = 5.0
 #: Ratios to a tried for each parameter's box, from a_hat(0) = a outwards (down, up).
@@ -59,7 +59,7 @@ BOX_SHRINK = (1.0, 0.85, 0.7, 0.55, 0.4, 0.3, 0.2, 0.1)
 #: The practical sets start from the identified model (a_hat(0) = a): with these PD gains
 #: the frozen loop at the paper's a_hat(0) = 0.5 a is unstable (a4 at half its value).
 INITIAL_ESTIMATE_RATIO = 1.0
-RADIUS_TARGET = 0.98
+RADIUS_TARGET = DEFAULTS.design_targets.radius_target
 #: The shipped adaptive sets: name -> (the practical set whose PD part they take, controller).
 ADAPTIVE_SETS = {
     "adaptive_1khz": ("rate_1khz", "adaptive-force-integral"),

@@ -45,7 +45,7 @@ import numpy as np
 
 from bws_mj.errors import ParameterError
 from bws_mj.loop import simulate
-from bws_mj.params import ParamSet, load_params
+from bws_mj.params import DEFAULTS, ParamSet, load_params
 from bws_mj.params.cascade import (
     check_notch_below_nyquist,
     device_resonance_rad_per_s,
@@ -213,7 +213,7 @@ class DelayedController(Controller):
 
 def lumped_error(params: ParamSet, control_rate_hz: float, *, delay_periods: int = 1,
                  force_noise_n: float = 0.0, reference: str = "constant",
-                 compensation: str = "partial", duration_s: float = 20.0,
+                 compensation: str = "partial", duration_s: float = DEFAULTS.run.duration_s,
                  window_start_s: float = 5.0, seed: int = 0,
                  torso_noise_m: float = 0.0) -> dict[str, Any]:
     """Returns the metrics of the cascade (gains of ``params.cascade``) on the lumped plant

@@ -39,7 +39,7 @@ from analysis.plotting import pyplot
 from analysis.report import Figures, figure_links, markdown, table, write_report
 from analysis.tasks import submit
 from bws_mj.errors import ParameterError
-from bws_mj.params import ParamSet, load_params, shipped_gainsets
+from bws_mj.params import DEFAULTS, ParamSet, load_params, shipped_gainsets
 from bws_mj.runspec import RunSpec
 
 CONTROLLERS = ("model-based", "force-integral", "adaptive-force-integral", "lqg", "cascade")
@@ -49,7 +49,7 @@ ROPES = ("tendon", "sectioned")
 ROPE_SCALES = (0.5, 1.0, 2.0)
 TORSO_NOISES_M = (0.0, 1.0e-4)
 #: Simulated time of each run [s] (the window is 5 s to the end).
-DURATION_S = 20.0
+DURATION_S = DEFAULTS.run.duration_s
 #: The structures judged good for a drive with delay (the conclusion compares with them).
 GOOD_STRUCTURE = ("lqg", "cascade")
 #: Relative difference below which two errors count as the same in the conclusion.

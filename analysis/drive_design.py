@@ -35,7 +35,7 @@ import numpy as np
 
 from analysis import loop_margins as lm
 from bws_mj.errors import ParameterError
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 
 
 @dataclass(frozen=True)
@@ -338,7 +338,7 @@ MUJOCO_ROPES = {"tendon": {}, "sectioned": {"rope": "sectioned", "pulley_inertia
                                             "bearing_friction": True, "rope_damping": True}}
 
 
-def simulate_mujoco(design: Design, *, duration_s: float = 20.0, seed: int = 0
+def simulate_mujoco(design: Design, *, duration_s: float = DEFAULTS.run.duration_s, seed: int = 0
                     ) -> list[dict[str, Any]]:
     """Returns the design's runs on the MuJoCo plant with every effect (the measurement delay
     where the design has one: the plant holds one period), constant 300 N, partial
@@ -367,7 +367,7 @@ def simulate_mujoco(design: Design, *, duration_s: float = 20.0, seed: int = 0
     return rows
 
 
-def simulate(design: Design, *, duration_s: float = 20.0, keep: bool = True,
+def simulate(design: Design, *, duration_s: float = DEFAULTS.run.duration_s, keep: bool = True,
              seed: int = 0) -> dict[str, Any]:
     """Returns the run of the design on the lumped plant with its delay, servo limit and
     the spec's sensor noises (analysis.drive_sim), constant 300 N, partial compensation."""

@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.plants.lumped import Discretization, initial_state, lumped_step
 from bws_mj.scenarios import SV_MASK_Z, Scenario, reference, torso
 
 
 def simulate_drive(params: ParamSet, ctrl: Any, control_rate_hz: float, *, delay_periods: int = 1,
-                   duration_s: float = 20.0, reference_kind: str = "constant",
+                   duration_s: float = DEFAULTS.run.duration_s, reference_kind: str = "constant",
                    compensation: str = "partial", force_noise_n: float = 0.0,
                    torso_noise_m: float = 0.0, torque_limit_nm: float = 0.0, seed: int = 0,
                    rope_scale: float = 1.0, keep: bool = False,

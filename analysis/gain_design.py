@@ -68,19 +68,19 @@ import numpy as np
 from bws_mj import stability as st
 from bws_mj.errors import ParameterError
 from bws_mj.loop import RunResult, simulate
-from bws_mj.params import ParamSet, load_params, shipped_gainsets
+from bws_mj.params import DEFAULTS, ParamSet, load_params, shipped_gainsets
 from bws_mj.plants.lumped import LumpedPlant
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 from controllers.paper import PaperController
 
 #: Targets of issue 7 for the practical gain sets.
-RADIUS_TARGET = 0.98
-MAX_ERROR_TARGET_N = 15.0
-MAX_TORQUE_TARGET_NM = 5.0
+RADIUS_TARGET = DEFAULTS.design_targets.radius_target
+MAX_ERROR_TARGET_N = DEFAULTS.design_targets.max_error_n
+MAX_TORQUE_TARGET_NM = DEFAULTS.design_targets.max_torque_nm
 #: The evaluation scenario: partial compensation, constant 300 N, torso motion (101).
 EVAL_COMPENSATION = "partial"
-EVAL_DURATION_S = 8.0
+EVAL_DURATION_S = DEFAULTS.design_targets.eval_duration_s
 
 @dataclass(frozen=True)
 class GainSet:
@@ -309,7 +309,7 @@ def run(
     controller: st.ControllerSpec,
     rate_hz: float,
     *,
-    log_rate_hz: float = 1000.0,
+    log_rate_hz: float = DEFAULTS.run.log_rate_hz,
 ) -> RunResult:
     """Returns a lumped run of any controller spec (names or factories) at ``rate_hz``.
 
@@ -365,7 +365,7 @@ def evaluate(gs: GainSet, *, duration_s: float = EVAL_DURATION_S, sigmoid: bool 
         "minimum_stable_rate_hz": st.minimum_stable_rate_hz(gs.params, spec),
     }
     if sigmoid:
-        rs = run(gs.params, Scenario("sigmoid", EVAL_COMPENSATION, 20.0), spec, gs.control_rate_hz)
+        rs = run(gs.params, Scenario("sigmoid", EVAL_COMPENSATION, DEFAULTS.run.duration_s), spec, gs.control_rate_hz)
         out["sigmoid_max_abs_torque_whole_run_Nm"] = rs.metrics["max_abs_torque_Nm"]
         out["sigmoid_max_force_error_N"] = rs.metrics["max_force_error_N"]
     err = out["max_force_error_after_5s_N"]

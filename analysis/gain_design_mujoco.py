@@ -25,7 +25,7 @@ from analysis.gain_design import (
 )
 from bws_mj import stability as st
 from bws_mj.loop import simulate
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
 
@@ -50,7 +50,7 @@ MUJOCO_EFFECT_CASES: dict[str, dict[str, Any]] = {
 }
 #: Physics substeps per control period on the MuJoCo plant (the 99 Hz rope mode and the
 #: rope's stiffness need a step well below 1 ms).
-MUJOCO_SUBSTEPS = 10
+MUJOCO_SUBSTEPS = int(DEFAULTS.design_targets.mujoco_substeps)
 
 
 def evaluate_mujoco(

@@ -359,7 +359,7 @@ def _lag_window(scores: np.ndarray) -> tuple[int, float]:
     num = np.sum(w * 4 * rho_p ** 2 / ((1 - rho_p) ** 6 * (1 + rho_p) ** 2))
     den = np.sum(w / (1 - rho_p) ** 4)
     alpha = num / den if den > 0 else 0.0
-    lag = int(math.ceil(1.1447 * (alpha * s.shape[0]) ** (1.0 / 3.0)))
+    lag = math.ceil(1.1447 * (alpha * s.shape[0]) ** (1.0 / 3.0))
     rho = float(np.sum(w * rho_p) / np.sum(w)) if np.sum(w) > 0 else 0.0
     return max(0, min(lag, s.shape[0] // 5)), rho
 

@@ -18,7 +18,7 @@ from analysis.reproduce_claims import evaluate_claims
 from bws_mj.errors import ScenarioError
 from bws_mj.loop import RunResult
 from bws_mj.mcap.provenance import reproducible
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import run_and_save
 from bws_mj.runspec import RunSpec
@@ -33,7 +33,7 @@ def run_all(
     params: ParamSet,
     out: Path,
     *,
-    duration_s: float = 20.0,
+    duration_s: float = DEFAULTS.run.duration_s,
     control_rate_hz: float | None = None,
     mcap: bool = True,
     progress: Callable[[str], None] | None = None,
@@ -277,7 +277,7 @@ def reproduce(
     params: ParamSet,
     out: Path,
     *,
-    duration_s: float = 20.0,
+    duration_s: float = DEFAULTS.run.duration_s,
     control_rate_hz: float | None = None,
     mcap: bool = True,
     progress: Callable[[str], None] | None = None,

@@ -18,7 +18,7 @@ import numpy as np
 from analysis.plotting import pyplot, save_figure
 from analysis.report import markdown, na, table, verdict_cell, write_report
 from bws_mj.loop import RunResult
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import run_and_save
 from bws_mj.runspec import RunSpec
@@ -76,7 +76,7 @@ def run_study(params: ParamSet, out: Path, *, controller: str = "model-based",
                 else FallArrestController(params, dt, controller))
         runs[label] = run_and_save(
             RunSpec.of(params, sc, ctrl, plant="mujoco", control_rate_hz=rate_hz, mcap=mcap,
-                       plant_options={"fall": True}, log_rate_hz=1000.0, viz_rate_hz=viz_rate_hz),
+                       plant_options={"fall": True}, log_rate_hz=DEFAULTS.run.log_rate_hz, viz_rate_hz=viz_rate_hz),
             out=out / label.replace(" ", "_"),
         )
         if isinstance(ctrl, FallArrestController):

@@ -21,7 +21,7 @@ from analysis.report import markdown, table, write_report
 from analysis.stability_plots import plot_all
 from bws_mj import stability as st
 from bws_mj.loop import default_rate_hz, simulate
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
@@ -102,7 +102,7 @@ def minimum_rate_section(
     }
     if check and lo > 0:
         runner = run or (lambda p, sc, c, rate: simulate(
-            RunSpec.of(p, sc, c, control_rate_hz=rate, log_rate_hz=1000.0),
+            RunSpec.of(p, sc, c, control_rate_hz=rate, log_rate_hz=DEFAULTS.run.log_rate_hz),
             progress=False,
         ))
         f_above, f_below = CHECK_ABOVE * hi, CHECK_BELOW * lo

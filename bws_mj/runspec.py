@@ -23,13 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import BwsError
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.scenarios import Scenario
 
 __all__ = ["DEFAULT_LOG_RATE_HZ", "SPEC_FORMAT", "RunSpec", "RunSpecError", "load_spec"]
 
-#: Rate of the written time series [Hz] where a description names none.
-DEFAULT_LOG_RATE_HZ = 1000.0
+#: Rate of the written time series [Hz] where a description names none: [run] log_rate_hz.
+DEFAULT_LOG_RATE_HZ = DEFAULTS.run.log_rate_hz
 #: The ``format`` entry of a description's JSON (and its version).
 SPEC_FORMAT = "bws-mj run"
 SPEC_VERSION = 1

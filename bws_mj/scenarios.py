@@ -14,7 +14,7 @@ import numba
 import numpy as np
 
 from bws_mj.errors import ScenarioError
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 
 #: The paper's references (100) and (102): the ones the studies and the validation run.
 REFERENCES = ("constant", "sigmoid")
@@ -71,7 +71,7 @@ class Scenario:
 
     reference: str = "constant"
     compensation: str = "full"
-    duration_s: float = 20.0
+    duration_s: float = DEFAULTS.run.duration_s
     #: Overrides the start of the evaluation window [s] (short studies); None: the default.
     window_start_s: float | None = None
 

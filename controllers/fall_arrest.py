@@ -72,11 +72,6 @@ from bws_mj.params import ParamSet
 from controllers.base import Controller
 from controllers.registry import make_controller
 
-#: Width [s] of the bins the gait's extremes are learnt in (the window holds 30 of them).
-_BIN_S = 0.05
-#: Standard gravity [m/s^2].
-_G = 9.81
-
 
 class FallArrestController(Controller):
     """Returns the inner controller's torque, or a motor hold once a fall is detected.
@@ -97,7 +92,7 @@ class FallArrestController(Controller):
         self._r = dev.r_m_per_rad
         self._compliance = 4.0 / dev.spring_stiffness_n_per_m + 1.0 / dev.rope_stiffness_n_per_m
         self._sp = sp
-        self._weight_n = sp.patient_mass_kg * _G
+        self._weight_n = sp.patient_mass_kg * params.multibody.gravity_m_per_s2
         self.reel_in_time_s = 2.0 * math.pi * math.sqrt(sp.patient_mass_kg * self._compliance)
         self._kp, self._kd = sp.lock_kp_nm_per_rad, sp.lock_kd_nms_per_rad
         self.reset()
@@ -141,7 +136,7 @@ class FallArrestController(Controller):
 
     def _learn(self, t: float, z: float, v: float) -> None:
         sp = self._sp
-        if not self._bins or t - self._bins[-1][0] >= _BIN_S:
+        if not self._bins or t - self._bins[-1][0] >= sp.gait_bin_s:
             self._bins.append([t, -v, z])
         else:
             b = self._bins[-1]
@@ -151,7 +146,7 @@ class FallArrestController(Controller):
             self._bins.popleft()
         if self._t0 is None or t - self._t0 < sp.gait_window_s + sp.learn_delay_s:
             return  # not one window yet: the prior speed, no trough
-        old = [b for b in self._bins if b[0] + _BIN_S <= t - sp.learn_delay_s]
+        old = [b for b in self._bins if b[0] + sp.gait_bin_s <= t - sp.learn_delay_s]
         if not old:  # a window shorter than one bin: keep the prior
             return
         self.gait_speed_m_per_s = max(b[1] for b in old)

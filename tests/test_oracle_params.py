@@ -23,9 +23,10 @@ def _fields(kind):
         for f in dataclasses.fields(getattr(P, s)):
             t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
             plain = t in ("float", "int") and not f.metadata.get("per_parameter")
-            names = t.startswith("tuple") and not f.metadata.get("per_parameter")
+            floats = bool(f.metadata.get("floats"))
+            names = t.startswith("tuple") and not f.metadata.get("per_parameter") and not floats
             if ((kind == "number" and plain) or (kind == t == "bool") or (kind == t == "str")
-                    or (kind == "names" and names)
+                    or (kind == "names" and names) or (kind == "floats" and floats)
                     or (kind == "per_parameter" and f.metadata.get("per_parameter"))):
                 out.append((s, f))
     assert out, kind
@@ -34,7 +35,7 @@ def _fields(kind):
 
 def _refused(section, name, value):
     """Returns the message refusing the section with ``name`` = value, or None. The section
-    is built directly: [suite] is no table of a parameter file, but checks its fields too."""
+    is built directly, so that fields a parameter file may not set are checked too."""
     sec = getattr(P, section)
     try:
         type(sec)(**{**dataclasses.asdict(sec), name: value})
@@ -116,6 +117,20 @@ def test_name_lists_refuse_other_values_and_repeats():
         if good:
             msg = _refused(s, f.name, good + good[:1])
             assert msg is not None and "twice" in msg
+
+
+def test_number_lists_take_their_length_of_finite_numbers_passing_the_check():
+    for s, f in _fields("floats"):
+        n = f.metadata["floats"]
+        good = list(getattr(P, s).__dict__[f.name])
+        assert len(good) == n and _refused(s, f.name, good) is None
+        for bad in (good[:-1], good + [1.0], 1.0, "x", good[:-1] + [True], good[:-1] + [math.nan]):
+            msg = _refused(s, f.name, bad)
+            assert msg is not None and f"{s}.{f.name}" in msg, (s, f.name, bad)
+            assert f"{n} numbers" in msg or f"{n} finite numbers" in msg, msg
+        if f.metadata.get("check", POSITIVE) == POSITIVE:
+            msg = _refused(s, f.name, good[:-1] + [0.0])
+            assert msg is not None and "> 0" in msg, (s, f.name)
 
 
 def test_per_parameter_fields_take_one_number_or_eight_positive_ones():

@@ -12,7 +12,6 @@ from dm_env import StepType, test_utils
 from bws_mj import suite
 from bws_mj.errors import ScenarioError
 from bws_mj.loop import simulate
-from bws_mj.loop.period import DIVERGE_ANGLE_RAD, DIVERGE_FORCE_N
 from bws_mj.params import ParamSet, load_params
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
@@ -267,11 +266,6 @@ def test_reset_after_a_diverged_episode_starts_clean():
     # would not inherit the flag (it is cleared at every reset).
     env.reset()
     assert env.physics.invalid_state() is None and env.physics.period_index == 0
-
-
-def test_divergence_thresholds_are_the_loops():
-    assert ParamSet().suite.diverge_force_n == DIVERGE_FORCE_N
-    assert ParamSet().suite.diverge_angle_rad == DIVERGE_ANGLE_RAD
 
 
 # ---- reward ------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ from analysis.plotting import limit_y, pyplot
 from analysis.report import Figures, na, table, verdict_cell
 from analysis.validate.common import Check, EulerLumpedPlant, PlantFactory, rms, submit_pair
 from bws_mj.loop import RunResult
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.runner import RunStore
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import COMPENSATIONS, REFERENCES, Scenario, compensation_text
@@ -32,7 +32,7 @@ RUN_METRICS = ("stable", "verdict", "reasons", "ended", "simulated_s", "max_forc
 
 def duration_s(*, quick: bool) -> float:
     """Returns the simulated time [s] of each closed-loop scenario."""
-    return 0.3 if quick else 20.0
+    return 0.3 if quick else DEFAULTS.run.duration_s
 
 
 def window_start_s(*, quick: bool) -> float | None:
@@ -95,7 +95,7 @@ def closed_loop(
     quick: bool,
     rate_hz: float | None,
     store: RunStore,
-    log_rate_hz: float = 1000.0,
+    log_rate_hz: float = DEFAULTS.run.log_rate_hz,
     only: list[tuple[str, str, str]] | None = None,
 ) -> tuple[list[Check], list[dict[str, Any]], Runs]:
     """Returns the agreement checks of both controllers x variants x references, their
@@ -122,7 +122,7 @@ def submit_closed_loop(
     quick: bool,
     rate_hz: float | None,
     store: RunStore,
-    log_rate_hz: float = 1000.0,
+    log_rate_hz: float = DEFAULTS.run.log_rate_hz,
     only: list[tuple[str, str, str]] | None = None,
 ) -> Pending:
     """Returns the handles of :func:`closed_loop`'s runs, submitted to ``store`` in its order."""
@@ -191,7 +191,7 @@ def integrator_check(
         sc = Scenario(ref, comp, min(lum.scenario.duration_s, t_div + 1.0))
         dt = 1.0 / rate_hz
         handle = store.submit(
-            RunSpec.of(params, sc, control_rate_hz=rate_hz, log_rate_hz=1000.0),
+            RunSpec.of(params, sc, control_rate_hz=rate_hz, log_rate_hz=DEFAULTS.run.log_rate_hz),
             make_controller=partial(make_controller, ctrl, params, dt),
             make_plant=partial(EulerLumpedPlant, params.device, dt),
         )

@@ -11,7 +11,7 @@ from typing import Any
 from analysis.report import na, table, verdict_cell
 from analysis.validate.common import LUMPED_ASSUMPTIONS, PlantFactory, lumped_factory
 from bws_mj.loop import RunResult
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.runner import RunStore
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
@@ -89,7 +89,7 @@ ROPE_EFFECTS_STUDY: dict[str, tuple[dict[str, Any], str]] = {
 #: experimental variant).
 REFERENCE, COMPENSATION = "constant", "partial"
 #: Log rate [Hz] of the study's runs.
-LOG_RATE_HZ = 1000.0
+LOG_RATE_HZ = DEFAULTS.run.log_rate_hz
 #: Metrics of each run quoted in report.json.
 ERROR_METRICS = (
     "stable",

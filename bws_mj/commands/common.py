@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import ScenarioError
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.rundesign import (  # noqa: F401 - the design checks, as the commands import them
     RATE_COMPUTED,
     RATE_FROM_DESIGN,
@@ -131,11 +131,11 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
                    help="force reference: constant (100) or sigmoid (102), or the identification "
                         "experiment's chirp or prbs about a mean ([reference] ident_*, chirp_*, "
                         "prbs_*; docs/guide/identify.md) (default %(default)s)")
-    p.add_argument("--duration", type=positive_float, default=20.0, metavar="S",
+    p.add_argument("--duration", type=positive_float, default=DEFAULTS.run.duration_s, metavar="S",
                    help="simulated time [s] (default %(default)s)")
     p.add_argument("--control-rate", type=positive_float, default=None, metavar="HZ",
                    help=control_rate_help())
-    p.add_argument("--log-rate", type=positive_float, default=1000.0, metavar="HZ",
+    p.add_argument("--log-rate", type=positive_float, default=DEFAULTS.run.log_rate_hz, metavar="HZ",
                    help="rate of the written time series [Hz] (default %(default)s)")
     add_viz_rate_arg(p)
     p.add_argument("--params", type=Path, default=None, metavar="FILE",

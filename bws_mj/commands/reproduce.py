@@ -16,13 +16,14 @@ from bws_mj.commands.common import (
     positive_float,
     record_design,
 )
+from bws_mj.params import DEFAULTS
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper's simulations (Figs. 5-10)", description=__doc__)
     p.add_argument("--out", type=out_path, required=True, metavar="DIR", help="output directory")
     p.add_argument("--params", type=Path, default=None, metavar="FILE", help="TOML parameter overrides")
-    p.add_argument("--duration", type=positive_float, default=20.0, metavar="S",
+    p.add_argument("--duration", type=positive_float, default=DEFAULTS.run.duration_s, metavar="S",
                    help="simulated time per run [s] (default %(default)s, as the paper)")
     p.add_argument("--control-rate", type=positive_float, default=None, metavar="HZ",
                    help=control_rate_help())

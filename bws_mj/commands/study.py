@@ -22,14 +22,15 @@ import dataclasses
 from typing import Any
 
 from bws_mj.commands.common import int_at_least, out_path, positive_float
+from bws_mj.params import DEFAULTS
 
 STUDIES = ("adaptation", "controllers", "rope")
 #: Simulated time [s] of each long run of ``--long`` (the default of --long-duration).
-LONG_DURATION_S = 600.0
+LONG_DURATION_S = DEFAULTS.design_targets.long_duration_s
 #: Simulated time [s] of each run of the rope study (the default of --duration there).
-ROPE_DURATION_S = 10.0
+ROPE_DURATION_S = DEFAULTS.design_targets.rope_duration_s
 #: The rope study's target [N] (the default of --max-error).
-ROPE_MAX_ERROR_N = 15.0
+ROPE_MAX_ERROR_N = DEFAULTS.design_targets.max_error_n
 #: The options each study reads (beside --out and --overwrite); any other one given would be
 #: ignored, so it is refused.
 STUDY_OPTIONS = {

@@ -18,6 +18,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from bws_mj.params import DEFAULTS
 from bws_mj.record import Record, field, nested
 from bws_mj.signals import (
     CONTROL_OUT,
@@ -105,11 +106,12 @@ ACCUMULATOR = Record("metrics accumulator", (
     nested("settings", SETTINGS, "the verdict's settings (read-only to the loop)"),
 ))
 
-#: A run whose rope force or motor angle exceeds these is taken as diverged.
-DIVERGE_FORCE_N = 1.0e5
-DIVERGE_ANGLE_RAD = 1.0e6
-#: The minimum rope force is taken after this time [s] (the rope starts at 0 N).
-MIN_FORCE_AFTER_S = 0.05
+#: A run whose rope force or motor angle exceeds these is taken as diverged; the minimum
+#: rope force is taken after MIN_FORCE_AFTER_S [s]. Compile-time constants of the kernels,
+#: from their one source [run] (a parameter file may not change them).
+DIVERGE_FORCE_N = DEFAULTS.run.diverge_force_n
+DIVERGE_ANGLE_RAD = DEFAULTS.run.diverge_angle_rad
+MIN_FORCE_AFTER_S = DEFAULTS.run.min_force_after_s
 
 
 def new_signals() -> np.ndarray:

@@ -31,7 +31,7 @@ from bws_mj.loop.period import (
     new_signals,
 )
 from bws_mj.loop.verdict import judge, verdict_accumulator
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.plants import PLANTS, lumped, make_plant, plant_log_signals
 from bws_mj.plants.base import Plant, StepKernels
 from bws_mj.runspec import DEFAULT_LOG_RATE_HZ, RunSpec
@@ -42,8 +42,6 @@ from controllers import Controller, make_controller
 __all__ = ["AHAT_COLUMNS", "BASE_COLUMNS", "DEFAULT_LOG_RATE_HZ", "LOG_COLUMNS", "Plant",
            "RunPlan", "RunResult", "RunSpec", "initial_state", "simulate"]
 
-#: Simulated time of one chunk [s]: progress and streamed rows come once per chunk.
-CHUNK_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -303,10 +301,10 @@ class _Outcome:
 def _run_chunks(spec: RunSpec, f: _Frame, hooks: _Hooks, stop: StopRequest, run_chunk: Any,
                 started: bool, cols: tuple[str, ...], pick: Any, acc: np.ndarray,
                 sv: np.ndarray, what: str) -> _Outcome:
-    """Runs the periods in chunks of CHUNK_S, rows handed on as they come."""
+    """Runs the periods in chunks of [run] chunk_s, rows handed on as they come."""
     sig = new_signals()
     win0, win1 = spec.scenario.evaluation_window(spec.params)
-    chunk = max(1, round(CHUNK_S * f.control_rate_hz))
+    chunk = max(1, round(DEFAULTS.run.chunk_s * f.control_rate_hz))
     if f.keep_data:  # the whole run's rows, log[r] = row r (sig[GROUP_AT.log_row0] = 0)
         bufs = [np.full((f.n_rows, f.width), np.nan)]
     else:  # two chunk-sized buffers, in turn: one is filled while the other is written out

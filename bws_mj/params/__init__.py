@@ -43,19 +43,21 @@ from bws_mj.params.run import (
     LimitParams,
     ReferenceParams,
     ReviewParams,
+    RunParams,
     SafetyParams,
     SuiteParams,
     TorsoParams,
     ValidationParams,
 )
+from bws_mj.params.targets import DesignTargets
 from bws_mj.params.verdict import VerdictParams
 
 __all__ = [
-    "ADAPTATION_LAWS", "DESIGN_CONTROLLER_KEY", "DESIGN_DEPENDS_ON", "FINITE", "NONNEGATIVE",
-    "POSITIVE", "ROPE_PRESETS", "AdaptationGains", "CascadeDesignParams", "CascadeGains", "ControllerGains",
-    "DesignParams", "DeviceParams", "IdentifyParams",
-    "LimitParams", "LqgParams", "MultibodyParams", "ParamSet", "ReferenceParams", "ReviewParams",
-    "RopeParams",
+    "ADAPTATION_LAWS", "DEFAULTS", "DESIGN_CONTROLLER_KEY", "DESIGN_DEPENDS_ON", "FINITE",
+    "NONNEGATIVE", "POSITIVE", "ROPE_PRESETS", "AdaptationGains", "CascadeDesignParams",
+    "CascadeGains", "ControllerGains", "DesignParams", "DesignTargets", "DeviceParams",
+    "IdentifyParams", "LimitParams", "LqgParams", "MultibodyParams", "ParamSet",
+    "ReferenceParams", "ReviewParams", "RopeParams", "RunParams",
     "SafetyParams", "SuiteParams", "TorsoParams", "ValidationParams", "VerdictParams",
     "load_params",
     "shipped_gainsets",
@@ -74,11 +76,14 @@ _SECTIONS: dict[str, type] = {
     "rope": RopeParams,
     "safety": SafetyParams,
     "validation": ValidationParams,
+    "suite": SuiteParams,
     "limits": LimitParams,
     "lqg": LqgParams,
     "review": ReviewParams,
     "verdict": VerdictParams,
     "identify": IdentifyParams,
+    "run": RunParams,
+    "design_targets": DesignTargets,
 }
 
 
@@ -104,6 +109,8 @@ class ParamSet:
     review: ReviewParams = field(default_factory=ReviewParams)
     verdict: VerdictParams = field(default_factory=VerdictParams)
     identify: IdentifyParams = field(default_factory=IdentifyParams)
+    run: RunParams = field(default_factory=RunParams)
+    design_targets: DesignTargets = field(default_factory=DesignTargets)
 
     def __post_init__(self) -> None:
         dz, f = self.adaptation.dead_zone_n, self.reference.constant_force_n
@@ -209,6 +216,7 @@ def _apply(base: ParamSet, overrides: Mapping[str, Any], *, origin: str) -> Para
                     f"{origin}: unknown key {sname}.{key}; valid keys of [{sname}]: "
                     f"{', '.join(valid)}"
                 )
+        _refuse_fixed(cls, sname, values, origin)
         current = dataclasses.asdict(getattr(base, sname))
         if sname == "rope" and "preset" in values:  # the rope's make, then the table's keys
             if not isinstance(values["preset"], str):
@@ -220,6 +228,19 @@ def _apply(base: ParamSet, overrides: Mapping[str, Any], *, origin: str) -> Para
         current.update(values)
         new[sname] = cls(**current)
     return dataclasses.replace(base, **new)
+
+
+def _refuse_fixed(cls: type, sname: str, values: Mapping[str, Any], origin: str) -> None:
+    """Raises ParameterError for a value other than the default of a field a parameter file
+    may not set (its metadata "fixed" says why); the default itself passes, so that
+    ParamSet.to_toml reads back."""
+    for f in dataclasses.fields(cls):
+        why = f.metadata.get("fixed")
+        if why and f.name in values and values[f.name] != f.default:
+            raise ParameterError(
+                f"{origin}: {sname}.{f.name} = {values[f.name]!r} cannot be set in a parameter "
+                f"file: {why} (its value is {f.default!r} [{f.metadata.get('unit', '')}])"
+            )
 
 
 def shipped_gainsets() -> dict[str, Path]:
@@ -276,3 +297,8 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, (list, tuple)):
         return json.dumps(list(v))  # a list of strings or numbers is the same in JSON and TOML
     return repr(float(v))
+
+
+#: The default parameters (Table 1 and every section's default): the one source of the
+#: defaults of functions and command-line options (``DEFAULTS.run.log_rate_hz``).
+DEFAULTS = ParamSet()

@@ -15,8 +15,37 @@ NONNEGATIVE = "nonnegative"
 FINITE = "finite"
 
 
-def _f(default: float, unit: str, source: str, check: str = POSITIVE) -> Any:
-    return field(default=default, metadata={"unit": unit, "source": source, "check": check})
+def _f(default: float, unit: str, source: str, check: str = POSITIVE, *, fixed: str = "") -> Any:
+    """Returns a numeric field. ``fixed``: why a parameter file may not change it (a number
+    compiled into a kernel, or the default of a command-line option, which sets it instead);
+    ``load_params`` then refuses any value but the default, naming the field and the reason."""
+    meta = {"unit": unit, "source": source, "check": check}
+    if fixed:
+        meta["fixed"] = fixed
+    return field(default=default, metadata=meta)
+
+
+def _floats(default: tuple[float, ...], unit: str, source: str, check: str = POSITIVE) -> Any:
+    """Returns a field of len(default) numbers (a MuJoCo solref or solimp, an inertia's
+    diagonal), each with the same unit and check."""
+    return field(default=default, metadata={"unit": unit, "source": source, "check": check,
+                                            "floats": len(default)})
+
+
+def _numbers(name: str, value: Any, n: int, unit: str, check: str) -> tuple[float, ...]:
+    """Returns ``value`` (a list or tuple of ``n`` numbers) as a tuple of floats passing
+    ``check``."""
+    if not (isinstance(value, (list, tuple)) and len(value) == n and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise ParameterError(f"{name} must be a list of {n} numbers [{unit}], got {value!r}")
+    out = tuple(float(v) for v in value)
+    low = {POSITIVE: "> 0", NONNEGATIVE: ">= 0"}.get(check)
+    if not all(math.isfinite(v) and (check != POSITIVE or v > 0.0)
+               and (check != NONNEGATIVE or v >= 0.0) for v in out):
+        raise ParameterError(
+            f"{name} must be {n} finite numbers{' ' + low if low else ''} [{unit}], "
+            f"got {list(value)!r}")
+    return out
 
 
 def _names(name: str, value: Any) -> tuple[str, ...]:
@@ -63,6 +92,11 @@ def _validate(obj: Any, section: str) -> None:
                 raise ParameterError(
                     f"{name} must be one of {', '.join(choices)}, got {value!r}"
                 )
+            continue
+        if f.metadata.get("floats"):  # a fixed number of numbers
+            object.__setattr__(obj, f.name, _numbers(
+                name, value, f.metadata["floats"], f.metadata.get("unit", ""),
+                f.metadata.get("check", POSITIVE)))
             continue
         if kind.startswith("tuple"):  # a tuple of names; TOML and JSON give lists
             object.__setattr__(obj, f.name, _names(name, value))

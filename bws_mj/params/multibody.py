@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bws_mj.errors import ParameterError
-from bws_mj.params.fields import FINITE, NONNEGATIVE, _f, _validate
+from bws_mj.params.fields import FINITE, NONNEGATIVE, _f, _floats, _validate
 from bws_mj.params.ropes import PRESET_FIELDS, REAL_ROPES, ROPE_PRESETS, real_rope_rows
 
 #: The pulley shapes of rope.pulley_shape.
@@ -100,6 +100,43 @@ class MultibodyParams:
     fall_leg_force_fraction: float = _f(
         0.0, "-", "assumed: share of the gait's leg force left after the fall (0: the legs carry nothing)",
         NONNEGATIVE,
+    )
+    gravity_m_per_s2: float = _f(
+        9.81, "m/s^2",
+        "standard gravity (mjcf/bws.xml's <option gravity>, which the model's option takes from "
+        "here); the fall-arrest supervisor's patient weight m g uses it too",
+    )
+    torso_com_below_m: float = _f(
+        0.35, "m",
+        "assumed: the compliant torso's centre of mass this far below its body origin (the "
+        "harness); a slide joint's dynamics do not depend on it",
+        NONNEGATIVE,
+    )
+    torso_inertia_kgm2: tuple[float, float, float] = _floats(
+        (5.0, 5.0, 1.0), "kg m^2",
+        "assumed: a trunk-sized principal inertia of the compliant torso (irrelevant for a "
+        "slide joint, but MuJoCo needs a valid one)",
+    )
+    screw_solref: tuple[float, float] = _floats(
+        (0.002, 1.0), "s, -",
+        "ball-screw equality's time constant and damping ratio (docs/mujoco_notes.md section 1: "
+        "0.07 um of constraint violation)",
+    )
+    screw_solimp: tuple[float, float, float, float, float] = _floats(
+        (0.9999, 0.9999, 0.001, 0.5, 2.0), "-, -, m, -, -",
+        "ball-screw equality's impedance d0, dwidth, width, midpoint, power "
+        "(docs/mujoco_notes.md section 1)",
+    )
+    bearing_solref: tuple[float, float] = _floats(
+        (1.0e-4, 1.0), "s, -",
+        "friction-loss constraint of a pulley bearing: time constant (MuJoCo clamps it to two "
+        "physics steps) and damping ratio; with the default 0.02 s a pulley turning at 0.05 "
+        "rad/s carried 0.145 of its friction torque (docs/rope_model.md, bearing friction)",
+    )
+    bearing_solimp: tuple[float, float, float, float, float] = _floats(
+        (0.99, 0.999, 0.001, 0.5, 2.0), "-, -, m, -, -",
+        "friction-loss constraint of a pulley bearing: impedance d0, dwidth, width, midpoint, "
+        "power (docs/rope_model.md, bearing friction)",
     )
 
     def __post_init__(self) -> None:
@@ -205,6 +242,13 @@ class RopeParams:
         "numerical choice: segments of each rope section with rope mass (N - 1 lumped masses "
         "between them, a whole number 2..16); halving the segments (4 -> 8) changes the "
         "closed-loop maximum force error by < 1 % (0.003-0.04 %; tests/test_rope_mass.py)",
+    )
+    node_step_s: float = _f(
+        25e-6, "s",
+        "numerical choice: longest backward-Euler step of the rope's nodes with rope damping "
+        "(at least 2 per physics step); against the explicit scheme resolved in time the "
+        "closed-loop maximum force error differs by 0.085-0.12 % at two steps per physics step "
+        "(docs/rope_model.md, \"Rope mass\")",
     )
 
     preset: str = field(

@@ -158,6 +158,11 @@ class SafetyParams:
         "longer than one stride of the slowest gait of studies/fall_arrest.toml "
         "(1/0.7 Hz = 1.43 s)",
     )
+    gait_bin_s: float = _f(
+        0.05, "s",
+        "numerical choice: the gait's extremes are learnt in bins of this width (the 1.5 s "
+        "window holds 30 of them); a bin's extreme stands for every sample in it",
+    )
     learn_delay_s: float = _f(
         0.25, "s",
         "the learnt window ends this long before now, so a fall is not learnt as gait before it "
@@ -330,7 +335,9 @@ class ValidationParams:
 
 @dataclass(frozen=True)
 class SuiteParams:
-    """Returns the settings of the dm_control environment (``bws_mj.suite``, issue 13)."""
+    """Returns the settings of the dm_control environment (``bws_mj.suite``, issue 13); an
+    episode ends as diverged at the loop's own bounds (run.diverge_force_n,
+    run.diverge_angle_rad)."""
 
     force_bound_fraction: float = _f(
         0.01, "-",
@@ -362,16 +369,6 @@ class SuiteParams:
         "margin of the drop reward in legs_give_way: Andago's 7 cm lock travel "
         "(safety.fall_threshold_m)",
     )
-    diverge_force_n: float = _f(
-        1.0e5, "N",
-        "an episode whose rope force exceeds this ends as diverged (discount 0): the loop's "
-        "bws_mj.loop.period.DIVERGE_FORCE_N (a test keeps them equal)",
-    )
-    diverge_angle_rad: float = _f(
-        1.0e6, "rad",
-        "an episode whose motor angle exceeds this ends as diverged: the loop's "
-        "bws_mj.loop.period.DIVERGE_ANGLE_RAD (a test keeps them equal)",
-    )
     hold_force_time_limit_s: float = _f(
         20.0, "s", "Section 7: the paper's runs last 20 s (bws reproduce)"
     )
@@ -384,6 +381,54 @@ class SuiteParams:
 
     def __post_init__(self) -> None:
         _validate(self, "suite")
+
+
+#: Why a parameter file may not set the loop's compiled bounds.
+_COMPILED = "compiled into the loop's kernel (bws_mj.loop.period)"
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """Returns the defaults of a run (the command line's options read them) and the loop's
+    fixed numerical choices. A parameter file may not change them: each says what does."""
+
+    duration_s: float = _f(
+        20.0, "s", "Section 7: the paper's runs last 20 s (the default of --duration)",
+        fixed="--duration sets a run's duration",
+    )
+    log_rate_hz: float = _f(
+        1000.0, "Hz",
+        "assumed: one time-series row per millisecond, 10 rows a period of the 99 Hz "
+        "trolley-2 mode (the default of --log-rate)",
+        fixed="--log-rate sets a run's log rate",
+    )
+    chunk_s: float = _f(
+        0.25, "s",
+        "numerical choice: simulated time of one chunk of the loop; progress and streamed rows "
+        "come once per chunk (a row buffer of 250 rows at the default log rate)",
+        fixed="a numerical choice of the loop; it changes no result",
+    )
+    diverge_force_n: float = _f(
+        1.0e5, "N",
+        "assumed: a run (or dm_control episode, discount 0) whose rope force exceeds this is "
+        "taken as diverged: 333x the 300 N set force, beyond any rope's breaking load",
+        fixed=_COMPILED,
+    )
+    diverge_angle_rad: float = _f(
+        1.0e6, "rad",
+        "assumed: a run (or episode) whose motor angle exceeds this is taken as diverged "
+        "(160 000 turns, 3.2 km of screw travel)",
+        fixed=_COMPILED,
+    )
+    min_force_after_s: float = _f(
+        0.05, "s",
+        "the minimum rope force is taken after this time: the rope starts slack at 0 N and the "
+        "set force is taken up within 0.05 s (safety.arm_time_s)",
+        NONNEGATIVE, fixed=_COMPILED,
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self, "run")
 
 
 

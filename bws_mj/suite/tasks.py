@@ -135,9 +135,9 @@ class SupportTask(base.Task):
 
     def diverged(self, physics: Physics) -> bool:
         """Returns whether the state has diverged (the loop's test: non-finite, or beyond
-        ``suite.diverge_force_n`` / ``suite.diverge_angle_rad``), at the same period as the
+        ``run.diverge_force_n`` / ``run.diverge_angle_rad``), at the same period as the
         loop; a state MuJoCo flagged (``physics.invalid_state()``) alone does not end it."""
-        s = self.params.suite
+        s = self.params.run
         f, fs, th = physics.rope_force(), physics.measured_force(), physics.motor_angle()
         if not (np.isfinite(f) and np.isfinite(fs) and np.isfinite(th)):
             return True

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import BwsError
+from bws_mj.params import DEFAULTS
 from bws_mj.sweep.point import run_point
 from bws_mj.sweep.spec import Campaign, Point, column_of
 from bws_mj.sweep.table import Journal, PeriodicTables, done_keys, open_campaign_dir, write_tables
@@ -421,6 +422,6 @@ def point_weight(point: Point, duration_s: float | None = None) -> float:
     o = point.options
     rate = o.get("control_rate") or 2000.0
     kind = "mujoco" if o.get("plant") == "mujoco" else "lumped"
-    dur = float(o.get("duration") or 20.0) if duration_s is None else duration_s
+    dur = float(o.get("duration") or DEFAULTS.run.duration_s) if duration_s is None else duration_s
     return POINT_SETUP_S + dur * float(rate) * WALL_S_PER_PERIOD[kind]
 

@@ -26,10 +26,6 @@ from bws_mj.plants.mujoco.model import (
 from bws_mj.plants.mujoco.model_rope import ROPE_SECTION_ACTUATORS
 from bws_mj.plants.mujoco.records import CONFIG
 
-#: Longest backward-Euler step of the rope's nodes [s] (rope mass; a numerical choice:
-#: :func:`_rope_mass`).
-NODE_STEP_S = 25e-6
-
 
 def make_config(m: mujoco.MjModel, params: ParamSet, eff: dict[str, Any], *, seed: int,
                 substeps: int, timestep_s: float, gear: bool) -> np.ndarray:
@@ -150,7 +146,7 @@ def _rope_mass(c: Any, m: mujoco.MjModel, p: ParamSet, d: mujoco.MjData, h: floa
 
     With rope damping the nodes move by backward Euler (:func:`rope_nodes._nodes_step`),
     stable at any step: rope.rsub steps of h / rope.rsub, at least 2 and none longer than
-    NODE_STEP_S. Against the explicit scheme resolved in time (semi-implicit Euler with
+    rope.node_step_s. Against the explicit scheme resolved in time (semi-implicit Euler with
     w h_r <= 1 and h_r tau_d w^2 <= 1, w = 2 n c / L_i the chain's highest mode: 35-137
     substeps at h = 25 us for 4-8 segments) the closed-loop maximum force error differs
     by 0.21-0.23 % with one step per physics step and by 0.085-0.12 % with two (h = 25 and
@@ -164,7 +160,7 @@ def _rope_mass(c: Any, m: mujoco.MjModel, p: ParamSet, d: mujoco.MjData, h: floa
     rc["nseg"] = n
     rc["rho_a"] = rho_a
     if c["bl"] > 0.0:
-        need = max(2.0, h / NODE_STEP_S)
+        need = max(2.0, h / rp.node_step_s)
     else:
         a, b = rp.fibre_ab()
         ea = max(rc["ea"], a + b * 4.0 * p.reference.constant_force_n)

@@ -50,9 +50,6 @@ SCREWS = ("equality", "gear")
 ROPES = ("tendon", "sectioned")
 ROPE_LAWS = ("linear", "fibre")
 
-#: Ball-screw equality: time constant [s] and impedance (docs/mujoco_notes.md section 1: 0.07 um).
-SCREW_SOLREF = (0.002, 1.0)
-SCREW_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 #: Slide joint of the compliant torso and its leg actuator.
 TORSO_JOINT = "torso_z"
 LEG_ACTUATOR = "leg"
@@ -134,6 +131,7 @@ def _patch(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None
     """Writes every dynamic number of ``params`` into ``spec`` (the table above) and makes
     the structural choices of ``options``."""
     dev, mb = params.device, params.multibody
+    spec.option.gravity = np.array([0.0, 0.0, -mb.gravity_m_per_s2])
     spec.body("trolley2").mass = dev.trolley2_mass_kg
     spec.joint("xw").frictionloss = mb.rail_friction_n if options.friction else 0.0
     _patch_screw(spec, params, options)
@@ -166,9 +164,8 @@ def _patch(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -> None
         torso = spec.body("torso")
         torso.mocap = False
         torso.mass = mb.torso_mass_kg
-        torso.ipos = np.array([0.0, 0.0, -0.35])
-        # Trunk-sized principal inertia (irrelevant for a slide joint, but must be valid).
-        torso.inertia = np.array([5.0, 5.0, 1.0])
+        torso.ipos = np.array([0.0, 0.0, -mb.torso_com_below_m])
+        torso.inertia = np.array(mb.torso_inertia_kgm2)
         torso.explicitinertial = True
         jz = torso.add_joint()
         jz.name = TORSO_JOINT
@@ -207,8 +204,8 @@ def _patch_screw(spec: mujoco.MjSpec, params: ParamSet, options: ModelOptions) -
         data = np.zeros_like(np.asarray(eq.data))
         data[1] = 1.0 / r
         eq.data = data
-        eq.solref = np.array(SCREW_SOLREF)
-        eq.solimp = np.array(SCREW_SOLIMP)
+        eq.solref = np.array(mb.screw_solref)
+        eq.solimp = np.array(mb.screw_solimp)
         x1.armature = 0.0
         x1.damping = np.zeros(3)
         x1.frictionloss = rail_f

@@ -27,10 +27,6 @@ PULLEYS = (
 )
 #: Tendon motors through which the plant applies each section's tension to its span.
 ROPE_SECTION_ACTUATORS = tuple(f"rope_{name}_tension" for name in ROPE_SECTIONS)
-#: Friction-loss constraint of a pulley bearing: time constant [s] (MuJoCo clamps it to
-#: two physics steps) and impedance; see _add_pulley_wheel.
-BEARING_SOLREF = (1.0e-4, 1.0)
-BEARING_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 
 
 def pulley_disc(spec: mujoco.MjSpec, geom: str,
@@ -149,8 +145,8 @@ def _add_pulley_wheel(spec: mujoco.MjSpec, params: ParamSet, options: Any,
         # MuJoCo's friction loss is a soft constraint: with the default solref (0.02 s)
         # a slowly turning pulley carries only part of tau_f (measured: 0.145 of 0.2 N m
         # at 0.05 rad/s); a short time constant makes it saturate (Coulomb) when turning.
-        j.solref_friction = np.array(BEARING_SOLREF)
-        j.solimp_friction = np.array(BEARING_SOLIMP)
+        j.solref_friction = np.array(params.multibody.bearing_solref)
+        j.solimp_friction = np.array(params.multibody.bearing_solimp)
     # A spoke marker so that a picture shows the wheel turning (visual only).
     disc = body.add_geom()
     disc.name = f"{wheel}_disc"
