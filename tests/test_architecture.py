@@ -16,6 +16,7 @@ PACKAGES = ("bws_mj", "controllers", "analysis")
 LAYERS = {
     "bws_mj": (0, "base"),
     "bws_mj.errors": (0, "base"),
+    "bws_mj.numba_cache": (0, "base"),  # numba's cache folder and lock, set up as numba is imported
     "bws_mj.params": (0, "base"),
     "bws_mj.signals": (0, "base"),
     "bws_mj.record": (0, "base"),  # named records of the compiled arrays

@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from bws_mj import numba_cache_dir
+from bws_mj.numba_cache import numba_cache_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 CALLEE = "import numba\n\n\n@numba.njit(cache=True)\ndef f():\n    return {value}\n"
@@ -45,16 +45,28 @@ def test_a_caller_is_compiled_again_when_its_callee_in_another_file_changes(tmp_
     assert numba_cache_dir(tmp_path / "no-checkout", ("pkg",)) is None
 
 
+def _probe(code: str, env: dict[str, str]) -> str:
+    return subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True,
+                          text=True, check=True).stdout.strip()
+
+
 def test_bws_mj_in_this_tree_uses_the_checkout_cache_unless_told_otherwise():
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["PYTHONPATH"] = str(ROOT)
-    probe = "import bws_mj, os; print(os.environ.get('NUMBA_CACHE_DIR'))"
-    out = subprocess.run([sys.executable, "-c", probe], env=env, cwd=ROOT, capture_output=True,
-                         text=True, check=True).stdout.strip()
-    assert out == str(numba_cache_dir(ROOT))
-    told = subprocess.run([sys.executable, "-c", probe], env=env | {"NUMBA_CACHE_DIR": "/x"},
-                          cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-    assert told == "/x"
+    show = "import os; print(os.environ.get('NUMBA_CACHE_DIR'), numba.config.CACHE_DIR)"
+    want = str(numba_cache_dir(ROOT))
+    # numba imported after bws_mj (every entry point), or before it: the checkout's folder
+    assert _probe("import bws_mj, numba; " + show, env) == f"{want} {want}"
+    assert _probe("import numba, bws_mj; " + show, env) == f"{want} {want}"
+    assert _probe("import bws_mj, numba; " + show, env | {"NUMBA_CACHE_DIR": "/x"}) == "/x /x"
+
+
+def test_importing_bws_mj_does_no_work_until_numba_is_imported():
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["PYTHONPATH"] = str(ROOT)
+    code = ("import os, sys, bws_mj; print(os.environ.get('NUMBA_CACHE_DIR'), "
+            "'bws_mj.numba_cache' in sys.modules, 'numba' in sys.modules)")
+    assert _probe(code, env) == "None False False"
 
 
 LOCK_PROBE = """

@@ -8,7 +8,7 @@ for that module and counts the mutant killed when they fail (or time out).
 Why a script of its own and not mutmut or cosmic-ray: most of these modules are numba
 kernels. mutmut 3 rewrites every function into a Python trampoline that numba cannot
 compile, and both tools run each mutant against the project's own numba cache, which keys a
-function by its own file's stamp only (``bws_mj.numba_cache_dir``): a mutant of
+function by its own file's stamp only (``bws_mj.numba_cache.numba_cache_dir``): a mutant of
 rope_sections.py would run with the old ``_capstan`` compiled into kernels' cache. Here every
 mutant gets its own cache, seeded from the unmutated run's (hard links: numba replaces files,
 it never writes into them), with the entries of the mutated module and of every module that
@@ -299,7 +299,7 @@ def _scratch_checkout(dest: Path) -> None:
     for name in ("pyproject.toml", "README.md", "Makefile"):
         if (ROOT / name).exists():
             shutil.copy2(ROOT / name, dest / name)
-    (dest / ".git").mkdir()  # a checkout to bws_mj.numba_cache_dir (NUMBA_CACHE_DIR wins anyway)
+    (dest / ".git").mkdir()  # a checkout to bws_mj.numba_cache.numba_cache_dir (NUMBA_CACHE_DIR wins anyway)
 
 
 def run_module(module: str, mutants: list[Mutant], work: Path, timeout: float) -> None:
