@@ -50,7 +50,7 @@ SETTLE_TAU_S = 5.0
 DESIGN_COMPENSATION = "partial"
 DESIGN_DURATION_S = DEFAULTS.run.duration_s
 #: Window [s] of the RMS of the excitation and of the error figures.
-WINDOW_START_S = 5.0
+WINDOW_START_S = DEFAULTS.reference.constant_window_start_s
 #: Ratios to a tried for each parameter's box, from a_hat(0) = a outwards (down, up).
 BOX_GRID_LOW = (0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.25)
 BOX_GRID_HIGH = (1.1, 1.25, 1.4, 1.6, 2.0, 2.5, 3.0, 4.0)

@@ -27,7 +27,7 @@ import scipy.linalg
 
 from bws_mj.errors import ScenarioError
 from bws_mj.loop.sampled_map import SampledMap, StateMap, at_rest, sampled_map as linearise
-from bws_mj.params import ParamSet
+from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.plants.lumped import Discretization, lumped_step, rhs, rhs_task, state_space
 from bws_mj.scenarios import SV_MASK_Z, reference, torso
 from controllers import Controller, kernel, make_controller
@@ -36,7 +36,7 @@ from controllers.paper import PaperController
 #: Rates [Hz] searched for the minimum stable control rate.
 RATE_SEARCH_HZ = (10.0, 1.0e8)
 #: Default rate = the smallest of 1, 2, 5 x 10^n Hz at or above this factor x the minimum.
-DEFAULT_RATE_MARGIN = 2.0
+DEFAULT_RATE_MARGIN = DEFAULTS.design_targets.rate_margin
 N_Z = 6
 #: Size of the state perturbations that build the sampled map (linear, so any size works
 #: while a controller's torque bound stays inactive).

@@ -98,7 +98,8 @@ def int_at_least(low: int):
 nonnegative_int = int_at_least(0)
 
 
-def add_viz_rate_arg(p: argparse.ArgumentParser, *, default: float | None = 60.0,
+def add_viz_rate_arg(p: argparse.ArgumentParser, *,
+                     default: float | None = DEFAULTS.run.viz_rate_hz,
                      what: str = "run.mcap", default_text: str = "%(default)s") -> None:
     """Adds --viz-rate HZ: the rate of the 3D scene (body transforms, rope and springs) in
     each MCAP file a run writes; a finite number > 0 (else exit 2, as simulate's)."""

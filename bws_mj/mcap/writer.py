@@ -78,13 +78,14 @@ from bws_mj.mcap.schemas import (
 )
 from bws_mj.mcap.series import RunColumns, SeriesChannels, row_messages
 from bws_mj.mcap.stream import McapStream
+from bws_mj.params import DEFAULTS
 
 #: Uncompressed bytes after which a chunk is closed (each batch of rows closes one anyway).
 CHUNK_SIZE_BYTES = 256 * 1024
 #: Longest wall time [s] that video frames or transforms wait in an open chunk.
 FLUSH_INTERVAL_S = 1.0
 #: Default rate [Hz] of the body transforms and tendon lines of the 3D scene (``--viz-rate``).
-VIZ_RATE_HZ = 60.0
+VIZ_RATE_HZ = DEFAULTS.run.viz_rate_hz
 
 
 class RunLogger(McapStream):

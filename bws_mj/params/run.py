@@ -402,6 +402,12 @@ class RunParams:
         "trolley-2 mode (the default of --log-rate)",
         fixed="--log-rate sets a run's log rate",
     )
+    viz_rate_hz: float = _f(
+        60.0, "Hz",
+        "assumed: the rate of the 3D scene's body transforms and tendon lines in run.mcap (the "
+        "default of --viz-rate): a display's frame rate, smooth playback in Foxglove",
+        fixed="--viz-rate sets a run's scene rate",
+    )
     chunk_s: float = _f(
         0.25, "s",
         "numerical choice: simulated time of one chunk of the loop; progress and streamed rows "

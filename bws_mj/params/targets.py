@@ -47,6 +47,12 @@ class DesignTargets:
         "runs (the 99 Hz rope mode and the rope's stiffness need a step well below 1 ms)",
         fixed=_TOOL,
     )
+    rate_margin: float = _f(
+        2.0, "-",
+        "the default control rate of a parameter set without a stated design: the smallest of "
+        "1, 2, 5 x 10^n Hz at or above this factor x the minimum stable rate (bws_mj.stability)",
+        fixed=_TOOL,
+    )
     rope_duration_s: float = _f(
         10.0, "s", "simulated time of each run of the rope study (the default of --duration there)",
         fixed=_TOOL,
