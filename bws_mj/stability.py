@@ -11,9 +11,8 @@ it by finite differences.
 Sampled (as implemented): the exact ZOH plant and the controller's own discrete steps of
 :mod:`controllers.kernel` are linear in z = [phi, x_w, phi', x_w', theta_ad,
 theta_ad'(k-1), extra controller states] once the references and the torso motion are
-zero. Its one-period map is assembled column by column from the very code the
-simulations run, so the figures describe the implementation, not an idealisation of it.
-The adaptive law is linearised with its estimates frozen (at a_hat(0) unless given).
+zero. Its one-period map is assembled column by column from the very code the simulations
+run (the figures describe the implementation); the adaptive law with its estimates frozen.
 """
 
 from __future__ import annotations
@@ -34,13 +33,13 @@ from controllers import Controller, kernel, make_controller
 from controllers.paper import PaperController
 
 #: Rates [Hz] searched for the minimum stable control rate.
-RATE_SEARCH_HZ = (10.0, 1.0e8)
+RATE_SEARCH_HZ = (DEFAULTS.linearise.rate_search_low_hz, DEFAULTS.linearise.rate_search_high_hz)
 #: Default rate = the smallest of 1, 2, 5 x 10^n Hz at or above this factor x the minimum.
 DEFAULT_RATE_MARGIN = DEFAULTS.design_targets.rate_margin
 N_Z = 6
 #: Size of the state perturbations that build the sampled map (linear, so any size works
 #: while a controller's torque bound stays inactive).
-SAMPLED_PERTURBATION = 1e-12
+SAMPLED_PERTURBATION = DEFAULTS.linearise.lumped_perturbation
 CONTINUOUS_LABELS = ("phi_rad", "x_w_m", "phi_dot_rad_per_s", "x_w_dot_m_per_s", "theta_ad_rad")
 SAMPLED_LABELS = CONTINUOUS_LABELS + ("theta_ad_dot_prev_rad_per_s",)
 #: Controllers this module can build by name (the paper's two and the force-integral one).
@@ -441,7 +440,7 @@ def equivalent_continuous(eigenvalues_z: np.ndarray, rate_hz: float) -> np.ndarr
 #: Base step of :func:`mujoco_map`'s central differences, in each state entry's own scale
 #: (bws_mj.loop.sampled_map), around rest (the rope two-sided, the map linear; the solver
 #: run to rounding). A torque bound that clips (1e-5 and beyond) ends the linear map.
-MUJOCO_PERTURBATION = 1e-7
+MUJOCO_PERTURBATION = DEFAULTS.linearise.mujoco_perturbation
 
 
 def mujoco_state_map(params: ParamSet, controller: ControllerSpec, rate_hz: float,

@@ -13,7 +13,7 @@ is one control period run by the plant's own ``measure``/``advance`` and the con
 +-h_i: a central difference.
 
 The steps are scaled to each entry: a first map with one step for all
-(TODO_PARAM_BALANCE_STEP) is balanced (``scipy.linalg.matrix_balance``: D such that
+(BALANCE_STEP) is balanced (``scipy.linalg.matrix_balance``: D such that
 D^-1 J D has rows and columns of like size), and the map is taken again with h_i = eps d_i
 (d normalised to a geometric mean of 1). A single step for entries of units and sizes 1e7
 apart (a pulley's angle and the controller's derivative memory) leaves a map whose
@@ -40,21 +40,16 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from bws_mj.params import DEFAULTS
 from bws_mj.state import StateCopy, floats, restore_state, save_state
 
-#: The second map of the conditioning check takes steps this many times smaller (numerical
-#: choice: 1e-7 against 3e-8, the pair of the gain-set table). A number for [ParamSet].
-TODO_PARAM_CHECK_RATIO = 10.0 / 3.0
-#: Relative size below which a row of the map is taken as one period leaving the entry as
-#: it was (a parameter of the map): rounding of the central difference of an unchanged entry
-#: (numerical choice). A number for [ParamSet].
-TODO_PARAM_INERT_TOL = 1e-9
-#: The one step for every entry of the first map, which finds the entries that are state
-#: and the balancing (numerical choice: the steps of one size read the tendon rope's radius
-#: the same from 1e-9 to 1e-6, and leave no entry below rounding at 1e-7; the final steps
-#: are eps d_i whatever this). A number for [ParamSet].
-TODO_PARAM_BALANCE_STEP = 1e-7
-CHECK_RATIO = TODO_PARAM_CHECK_RATIO
+#: The second map of the conditioning check takes steps this many times smaller; a row
+#: below INERT_TOL (relative) is one period leaving the entry as it was; BALANCE_STEP is the
+#: one step of every entry of the first map, which finds the entries that are state and the
+#: balancing ([linearise]: the reasons of each).
+CHECK_RATIO = DEFAULTS.linearise.check_ratio
+INERT_TOL = DEFAULTS.linearise.inert_tolerance
+BALANCE_STEP = DEFAULTS.linearise.balance_step
 
 
 @dataclass(frozen=True)
@@ -154,7 +149,7 @@ class StateMap:
         J = self.jacobian(np.full(len(self.entries), eps))
         keep = []
         for i in range(len(self.entries)):
-            tol = TODO_PARAM_INERT_TOL * max(1.0, float(np.max(np.abs(J[i]))))
+            tol = INERT_TOL * max(1.0, float(np.max(np.abs(J[i]))))
             row, col = J[i].copy(), J[:, i].copy()
             row[i] -= 1.0
             col[i] = 0.0
@@ -205,9 +200,9 @@ def balanced_steps(J: np.ndarray, eps: float) -> np.ndarray:
 
 def sampled_map(state_map: StateMap, eps: float, *, check: bool = True) -> SampledMap:
     """Returns the map of ``state_map`` with steps eps d_i scaled to each entry (module
-    docstring; d from a first map of TODO_PARAM_BALANCE_STEP for every entry), and with
+    docstring; d from a first map of BALANCE_STEP for every entry), and with
     ``check`` its conditioning (a second map at eps / CHECK_RATIO)."""
-    h0 = TODO_PARAM_BALANCE_STEP
+    h0 = BALANCE_STEP
     steps = balanced_steps(state_map.drop_inert(h0), eps)
     J = state_map.jacobian(steps)
     scaled = np.diag(1.0 / steps) @ J @ np.diag(steps)

@@ -4,9 +4,9 @@ The file is chunked (zstd), indexed, has a summary and CRCs of data section, sum
 chunks, so Foxglove can seek in it; it is written with the public record classes of
 ``mcap`` (:mod:`bws_mj.mcap.chunks`: a batch of rows' records in one call, laid out by
 one compiled pass over orjson's text of the batch, :mod:`bws_mj.mcap.assemble`; the 3D
-scene's instants from JSON templates) and in global log-time order: every message's log time
-is at or after the previous one's, so chunks do not overlap in time and a seek reads only the chunks
-of that time. Its channels are those of :mod:`bws_mj.mcap.schemas`, its metadata records
+scene's instants from JSON templates) and in global log-time order (chunks do not overlap
+in time: a seek reads only the chunks of that time). Its channels are those of
+:mod:`bws_mj.mcap.schemas`, its metadata records
 those of :mod:`bws_mj.mcap.provenance`; with ``scene`` it also carries the device in 3D
 (:mod:`bws_mj.mcap.scene3d`: geometry once, body transforms and tendons at ``viz_rate_hz``,
 from the logged rows) and it attaches the Foxglove layout ``bws-review.json``, the
@@ -14,12 +14,8 @@ parameters as TOML and, with the scene, the compiled MJCF. ``scene=True`` builds
 (MuJoCo compiles and the MJCF, which release the GIL) in a thread of its own from
 :meth:`RunLogger.open` on, so that the simulation starts meanwhile; the first write after
 open() writes its part of the file, in the order a logger given the scene built writes it
-(the same bytes).
-
-A render logs its frames after the run: ``hold_rows`` keeps the rows until a frame (or the
-end) of a later time releases them, so that series, scene and video stay in time order.
-
-Nothing is lost on a stop: each batch of rows from ``simulate`` (0.25 s of simulated time)
+(the same bytes). A render logs its frames after the run: ``hold_rows`` keeps the rows until a frame (or the
+end) of a later time releases them, so that series, scene and video stay in time order. Nothing is lost on a stop: each batch of rows from ``simulate`` (0.25 s of simulated time)
 is closed as its own chunk(s) and flushed to the operating system, with the Python handlers
 of SIGINT and SIGTERM deferred while a batch is written. SIGINT/SIGTERM (turned into a
 clean "interrupted" end by ``loop.simulate``) and divergence give a complete file whose

@@ -29,6 +29,7 @@ from bws_mj.errors import ParameterError
 from bws_mj.params.cascade import CascadeDesignParams, CascadeGains
 from bws_mj.params.fields import FINITE, NONNEGATIVE, POSITIVE
 from bws_mj.params.identify import IdentifyParams
+from bws_mj.params.linearise import LineariseParams
 from bws_mj.params.multibody import MultibodyParams, RopeParams, preset_values
 from bws_mj.params.paper import (
     ADAPTATION_LAWS,
@@ -53,12 +54,36 @@ from bws_mj.params.targets import DesignTargets
 from bws_mj.params.verdict import VerdictParams
 
 __all__ = [
-    "ADAPTATION_LAWS", "DEFAULTS", "DESIGN_CONTROLLER_KEY", "DESIGN_DEPENDS_ON", "FINITE",
-    "NONNEGATIVE", "POSITIVE", "ROPE_PRESETS", "AdaptationGains", "CascadeDesignParams",
-    "CascadeGains", "ControllerGains", "DesignParams", "DesignTargets", "DeviceParams",
-    "IdentifyParams", "LimitParams", "LqgParams", "MultibodyParams", "ParamSet",
-    "ReferenceParams", "ReviewParams", "RopeParams", "RunParams",
-    "SafetyParams", "SuiteParams", "TorsoParams", "ValidationParams", "VerdictParams",
+    "ADAPTATION_LAWS",
+    "DEFAULTS",
+    "DESIGN_CONTROLLER_KEY",
+    "DESIGN_DEPENDS_ON",
+    "FINITE",
+    "NONNEGATIVE",
+    "POSITIVE",
+    "ROPE_PRESETS",
+    "AdaptationGains",
+    "CascadeDesignParams",
+    "CascadeGains",
+    "ControllerGains",
+    "DesignParams",
+    "DesignTargets",
+    "DeviceParams",
+    "IdentifyParams",
+    "LimitParams",
+    "LineariseParams",
+    "LqgParams",
+    "MultibodyParams",
+    "ParamSet",
+    "ReferenceParams",
+    "ReviewParams",
+    "RopeParams",
+    "RunParams",
+    "SafetyParams",
+    "SuiteParams",
+    "TorsoParams",
+    "ValidationParams",
+    "VerdictParams",
     "load_params",
     "shipped_gainsets",
 ]
@@ -84,6 +109,7 @@ _SECTIONS: dict[str, type] = {
     "identify": IdentifyParams,
     "run": RunParams,
     "design_targets": DesignTargets,
+    "linearise": LineariseParams,
 }
 
 
@@ -111,6 +137,7 @@ class ParamSet:
     identify: IdentifyParams = field(default_factory=IdentifyParams)
     run: RunParams = field(default_factory=RunParams)
     design_targets: DesignTargets = field(default_factory=DesignTargets)
+    linearise: LineariseParams = field(default_factory=LineariseParams)
 
     def __post_init__(self) -> None:
         dz, f = self.adaptation.dead_zone_n, self.reference.constant_force_n
