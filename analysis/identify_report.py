@@ -64,6 +64,8 @@ def identified_toml(result: FitResult, log: Log, params_label: str) -> str:
                 text = "true" if v else "false"
             elif isinstance(v, str):
                 text = json.dumps(v)
+            elif isinstance(v, tuple):  # a list of numbers (a solref, an inertia's diagonal)
+                text = "[" + ", ".join(repr(float(x)) for x in v) + "]"
             else:
                 text = repr(float(v))
             lines.append(f"{f.name} = {text}  # [{unit}] {note}")

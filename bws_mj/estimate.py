@@ -32,8 +32,11 @@ CSV_BYTES_PER_VALUE = 13.0
 MCAP_BYTES_PER_VALUE = 13.5
 #: run.mcap: bytes per 3D-scene instant (transforms and tendons, at --viz-rate; ~300).
 MCAP_BYTES_PER_VIZ = {"lumped": 300.0, "mujoco": 310.0}
-#: run.mcap: bytes of any run (schemas, channels, provenance, the scene's description).
-MCAP_FIXED_BYTES = 85.0e3
+#: run.mcap: bytes of any run (schemas, channels, provenance with the parameters and the run
+#: description, the layout, the scene's description): measured 157 kB for a 2 ms run of
+#: either plant (2026-12-24; 85 kB when first measured, before the review scene and
+#: the parameter sections and run description of today).
+MCAP_FIXED_BYTES = 155.0e3
 #: Wall time [s] per control period of the compiled lumped loop, and per physics step of
 #: the MuJoCo loop (measured 0.08-0.16 us and 3.6 us; taken high: a shared machine).
 WALL_S_PER_PERIOD = {"lumped": 0.2e-6, "mujoco": 5.0e-6, "python": 30.0e-6}
