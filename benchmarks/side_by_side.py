@@ -69,15 +69,14 @@ elif which == "sectioned":
     opts = dict(rope="sectioned", rope_law="fibre", pulley_inertia=True, bearing_friction=True,
                 capstan_slip=True, length_stiffness=True, rope_mass=True,
                 permanent_elongation=True, rope_damping=True)
-    def run(duration_s):
-        return simulate(gs, Scenario("constant", "full", duration_s), "model-based",
-                        plant="mujoco", control_rate_hz=2000.0, progress=False,
-                        plant_options=opts)
-    run(0.01)
+    def go(duration_s):
+        return run(gs, Scenario("constant", "full", duration_s), "model-based",
+                   plant="mujoco", control_rate_hz=2000.0, plant_options=opts)
+    go(0.01)
     cpu = []
     for _ in range(3):
         c0 = time.process_time()
-        r = run(4.0)
+        r = go(4.0)
         cpu.append(time.process_time() - c0)
     assert r.metrics["ended"] == "completed", r.metrics["ended"]
     steps = 4.0 * 2000.0 * MujocoPlant(gs, 1 / 2000.0, **opts).substeps
