@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import BwsError
+from bws_mj.signals import LOG_COLUMNS
 
 #: timeseries.csv: bytes per logged value ("%.10g" and a comma; 12.8-13.2 measured).
 CSV_BYTES_PER_VALUE = 13.0
@@ -196,8 +197,6 @@ def check_planned_wall(params: Any, *, plant: str, duration_s: float, control_ra
     runs) and refuses it as :func:`check_output` refuses a run that would take longer than
     ``[limits] max_wall_s``: the same estimate, from the same plan."""
     from types import SimpleNamespace
-
-    from bws_mj.signals import LOG_COLUMNS
 
     n_steps = max(1, round(float(duration_s) * float(control_rate_hz)))
     every = max(1, round(float(control_rate_hz) / float(log_rate_hz)))

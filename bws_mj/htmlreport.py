@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bws_mj import __version__
+
 #: Media types of the files a figure or video line may name.
 IMAGE_TYPES = {".png": "image/png", ".svg": "image/svg+xml", ".jpg": "image/jpeg",
                ".jpeg": "image/jpeg", ".gif": "image/gif"}
@@ -170,8 +172,6 @@ def blocks(markdown: str, folder: Path) -> list[Block]:
 def render(markdown: str, folder: Path, *, source: str = "") -> str:
     """Returns the HTML page of a report's Markdown (figures and videos from ``folder``)."""
     import jinja2
-
-    from bws_mj import __version__
 
     env = jinja2.Environment(loader=jinja2.PackageLoader("bws_mj", "templates"),
                              autoescape=True, undefined=jinja2.StrictUndefined,

@@ -14,7 +14,7 @@ import numpy as np
 from bws_mj.errors import BwsError
 from bws_mj.loop import RunResult
 from bws_mj.mcap.provenance import reproducible
-from bws_mj.rundir import OUTPUT_MARKERS
+from bws_mj.rundir import OUTPUT_MARKERS, _Lock
 from bws_mj.runspec import RunSpecError
 
 
@@ -162,8 +162,6 @@ def study_root(out: Path, *, overwrite: bool = False, fresh: bool = True, option
     :func:`prepare_fresh_dir` does (refused unless ``overwrite`` where it holds an older
     output); a sweep resumes its own campaign and passes ``fresh=False``.
     """
-    from bws_mj.rundir import _Lock
-
     out = Path(out)
     if not out.name or out.name in (".", ".."):
         raise BwsError(f"{option} {str(out)!r} does not name a directory")

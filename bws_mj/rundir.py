@@ -22,6 +22,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Literal, Self
 
+from bws_mj import __version__
 from bws_mj.errors import BwsError
 
 #: The file that lists a run directory's files; written last, before the rename.
@@ -103,7 +104,6 @@ def manifest(folder: Path, *, run_id: str, ended: str) -> dict[str, Any]:
     """Returns the manifest of ``folder``'s files (names sorted; the manifest itself left
     out): the run's id, how it ended, when it was written (``created_utc``: fixed under
     --deterministic / SOURCE_DATE_EPOCH), and each file's size [bytes] and sha256."""
-    from bws_mj import __version__
     from bws_mj.mcap.provenance import now_utc
 
     files = []

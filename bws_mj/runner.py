@@ -22,11 +22,13 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
-from bws_mj import estimate
+from bws_mj import estimate, runlabel
 from bws_mj.errors import BwsError
+from bws_mj.estimate import STUDY_RUN_WALL_S
 from bws_mj.interrupts import stop_on_signals
 from bws_mj.loop import RunResult, simulate
 from bws_mj.loop.verdict import failed_verdict
+from bws_mj.mcap import VIZ_RATE_HZ, RunLogger, provenance
 from bws_mj.mcap.provenance import recorded_argv, reproducible, source_date_epoch
 from bws_mj.results import StreamedCsv, save_run, write_json
 from bws_mj.rundir import DiskFullError, RunDir, disk_full_errno, new_run_id
@@ -133,8 +135,6 @@ def _logger(spec: RunSpec, folder: Path, argv: Sequence[str] | None, hold_rows: 
     """Returns the run's MCAP logger (None where the description writes no MCAP file)."""
     if not spec.mcap:
         return None
-    from bws_mj.mcap import VIZ_RATE_HZ, RunLogger
-
     controller: Any = spec.controller
     if spec.supervisor is not None and isinstance(controller, str):
         # named as the supervised controller names itself (controllers.fall_arrest)
@@ -239,8 +239,6 @@ class RunJob:
         """Returns the run's estimated wall time [s] relative to others (the progress line's
         time left): its start and control periods at the costs of its loop
         (bws_mj.estimate.STUDY_RUN_WALL_S)."""
-        from bws_mj.estimate import STUDY_RUN_WALL_S
-
         maker = getattr(self.make_plant, "func", self.make_plant)
         if maker is None:
             maker = self.spec.plant_name
@@ -271,8 +269,6 @@ def _epoch(epoch: int | None):
     """Runs the block with this process's outputs as reproducible as ``epoch`` says."""
     import os
 
-    from bws_mj.mcap import provenance
-
     old_env, old_flag = os.environ.get("SOURCE_DATE_EPOCH"), provenance._deterministic
     if epoch is None:
         os.environ.pop("SOURCE_DATE_EPOCH", None)
@@ -292,10 +288,9 @@ def _epoch(epoch: int | None):
 def execute_job(job: RunJob) -> RunResult:
     """Returns the run of ``job`` (the task an executor's worker runs); its files are written
     whole into ``job.out`` where given (:func:`run_and_save`)."""
-    from bws_mj.runlabel import running
-
     name = job.out.name if job.out is not None else "(not saved)"
-    with _epoch(job.epoch), running(name):
+    # runlabel.running through its module: tests replace it there
+    with _epoch(job.epoch), runlabel.running(name):
         spec = job.built_spec()
         if job.out is None:
             return simulate(spec, progress=False,
@@ -388,8 +383,6 @@ class RunStore:
         where it runs with one."""
         if self.executor is None:
             return Done(self.run, _built(spec, make_controller, make_plant), name=name)
-        from bws_mj.mcap.provenance import source_date_epoch
-
         out = None
         if self.root is not None and name is not None:
             self.count += 1

@@ -38,6 +38,7 @@ from bws_mj.runspec import DEFAULT_LOG_RATE_HZ, RunSpec
 from bws_mj.scenarios import Scenario, compensation_text, torso
 from bws_mj.signals import AHAT_COLUMNS, BASE_COLUMNS, LOG_COLUMNS, log_columns, row_columns
 from controllers import Controller, make_controller
+from controllers.fall_arrest import FallArrestController
 
 __all__ = ["AHAT_COLUMNS", "BASE_COLUMNS", "DEFAULT_LOG_RATE_HZ", "LOG_COLUMNS", "Plant",
            "RunPlan", "RunResult", "RunSpec", "initial_state", "simulate"]
@@ -253,8 +254,6 @@ def _controller(spec: RunSpec, dt: float) -> Controller:
     """Returns the run's controller (made from its name), inside its supervisor if any."""
     c = spec.controller
     if spec.supervisor == "fall-arrest":
-        from controllers.fall_arrest import FallArrestController
-
         return FallArrestController(spec.params, dt, c)
     return c if isinstance(c, Controller) else make_controller(c, spec.params, dt)
 

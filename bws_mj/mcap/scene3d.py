@@ -52,6 +52,7 @@ from bws_mj.mcap.scene_entities import (
     pose as fox_pose,
 )
 from bws_mj.mcap.scene_instants import InstantsEncoder
+from bws_mj.signals import PULLEY_NAMES
 
 ROPE_TENDON = "rope"
 #: ``--camera`` of MuJoCo's default free camera (the render of a model without cameras).
@@ -105,8 +106,6 @@ class DeviceScene:
         ]
         self.rope_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, ROPE_TENDON)
         from bws_mj.plants.mujoco.model import ROPE_SPANS
-        from bws_mj.signals import PULLEY_NAMES
-
         names = {name: t for t, name in self.tendons}
         #: The sectioned rope's section tendons, drum to harness (empty: one rope tendon).
         self.section_ids = [names[n] for n in ROPE_SPANS if n in names]

@@ -14,6 +14,7 @@ import numpy as np
 
 from bws_mj.errors import BwsError
 from bws_mj.mcap.schemas import TOPIC_STATE, channels_for, logged_columns
+from bws_mj.plants import plant_log_signals
 from bws_mj.signals import row_columns
 
 #: Each series channel's field names and their columns in a row.
@@ -53,8 +54,6 @@ class RunColumns:
     @classmethod
     def of(cls, controller: Any, plant: Any, plant_options: dict[str, Any]) -> RunColumns:
         """Returns the columns of a run of ``controller`` (object or name) on ``plant``."""
-        from bws_mj.plants import plant_log_signals
-
         adaptive = _is_adaptive(controller)
         try:
             plant_columns = plant_log_signals(plant, plant_options)

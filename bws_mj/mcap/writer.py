@@ -78,7 +78,7 @@ from bws_mj.mcap.schemas import (
 )
 from bws_mj.mcap.series import RunColumns, SeriesChannels, row_messages
 from bws_mj.mcap.stream import McapStream
-from bws_mj.params import DEFAULTS
+from bws_mj.params import DEFAULTS, ParamSet
 
 #: Uncompressed bytes after which a chunk is closed (each batch of rows closes one anyway).
 CHUNK_SIZE_BYTES = 256 * 1024
@@ -191,8 +191,6 @@ class RunLogger(McapStream):
         if all(hasattr(self.params, k) for k in ("safety", "multibody", "review")):
             events_params = self.params
         else:  # parameters as a mapping (start_records takes one): the defaults' thresholds
-            from bws_mj.params import ParamSet
-
             events_params = ParamSet()
         self._events = RunEvents(events_params, self.row_columns)
         review = getattr(self.params, "review", None)

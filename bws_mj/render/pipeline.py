@@ -39,6 +39,7 @@ import numpy as np
 
 from bws_mj.errors import BwsError
 from bws_mj.interrupts import RECEIVED
+from bws_mj.mcap.provenance import source_date_epoch
 from bws_mj.render.client import RenderWorker, WorkerLauncher
 from bws_mj.render.frames import POSE_COLUMNS, frame_rows, log_poses
 from bws_mj.render.overlay import Overlay
@@ -84,8 +85,6 @@ def _reproducible_stats(stats: dict[str, Any]) -> dict[str, Any]:
     reproducible (SOURCE_DATE_EPOCH, --deterministic) without wall times and with the
     video's and side folder's names instead of their paths (the same bytes wherever the
     files are written)."""
-    from bws_mj.mcap.provenance import source_date_epoch
-
     if source_date_epoch() is None:
         return stats
     out = {k: v for k, v in stats.items() if k not in _WALL_STATS}

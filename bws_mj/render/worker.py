@@ -27,6 +27,8 @@ import sys
 import time
 from typing import Any
 
+from bws_mj.params import ParamSet
+
 BACKENDS = ("egl", "osmesa")
 REQUEST_FLOATS = 6
 #: RGBA of the rope while it is slack (carries no force).
@@ -102,7 +104,6 @@ def _setup(cfg: dict, reply: Any) -> tuple[Any, Any, str] | None:
         reply({"ok": False, "kind": "backend", "error": f"{type(exc).__name__}: {exc}"})
         return None
     try:
-        from bws_mj.params import ParamSet
         from bws_mj.render.scene import load_scene
 
         scene = load_scene(ParamSet().replace(cfg["params"]), effects=cfg.get("effects") or {})

@@ -33,6 +33,7 @@ from bws_mj.scenarios import COMPENSATIONS, Scenario
 from bws_mj.suite.physics import Physics
 from bws_mj.suite.tasks import SupportTask, observed_names
 from controllers import ControllerPolicy, as_policy
+from controllers.fall_arrest import FallArrestController
 
 __all__ = [
     "DEFAULT_GAINSET",
@@ -189,7 +190,5 @@ def controller_policy(env: control.Environment, controller: str | None = None,
         return as_policy(controller, env.task.params, env.physics.period_s, **options)
     name = default_controller(env)
     if getattr(env.task, "fall", False):
-        from controllers.fall_arrest import FallArrestController
-
         return as_policy(FallArrestController(env.task.params, env.physics.period_s, name))
     return as_policy(name, env.task.params, env.physics.period_s, **options)

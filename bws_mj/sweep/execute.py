@@ -35,7 +35,10 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import BwsError
+from bws_mj.estimate import WALL_S_PER_PERIOD
+from bws_mj.interrupts import stop_on_signals
 from bws_mj.params import DEFAULTS
+from bws_mj.progress import Progress
 from bws_mj.sweep.point import run_point
 from bws_mj.sweep.spec import Campaign, Point, column_of
 from bws_mj.sweep.table import Journal, PeriodicTables, done_keys, open_campaign_dir, write_tables
@@ -275,8 +278,6 @@ def _run_campaign(campaign: Campaign, out: Path, *, workers: int | None, keep: s
     summary = SweepSummary(total=len(points), skipped=len(points) - len(todo))
     t0 = time.perf_counter()
     tables = PeriodicTables(out, campaign.axis_columns, tables_every_s)
-    from bws_mj.interrupts import stop_on_signals
-
     try:
         with stop_on_signals(keep=True) as request:
             stop = _Stop(request, cancel)
@@ -406,8 +407,6 @@ def _run_on_dask(client: Any, todo: list[Point], out: Path, kw: dict[str, Any], 
 
 
 def _progress(todo: list[Point], enabled: bool) -> Any:
-    from bws_mj.progress import Progress
-
     bar = Progress("bws sweep", 0, "points", enabled=enabled)
     bar.add(len(todo), sum(point_weight(p) for p in todo))
     return bar
@@ -417,8 +416,6 @@ def point_weight(point: Point, duration_s: float | None = None) -> float:
     """Returns a point's estimated wall time [s] relative to others (the progress line's
     time left): its control periods (over ``duration_s``, default its duration) times the
     cost of one on its plant (bws_mj.estimate)."""
-    from bws_mj.estimate import WALL_S_PER_PERIOD
-
     o = point.options
     rate = o.get("control_rate") or 2000.0
     kind = "mujoco" if o.get("plant") == "mujoco" else "lumped"

@@ -22,10 +22,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from analysis.safety import score
 from bws_mj.loop import simulate
+from bws_mj.mcap.schemas import METRICS_SCHEMA
+from bws_mj.rundir import MANIFEST, DiskFullError, disk_full_errno, manifest
 from bws_mj.runner import run_and_save
 from bws_mj.runspec import RunSpec
 from bws_mj.sweep.options import options_to_argv, spec_from_options
+from bws_mj.sweep.spec import SpecError, column_of
 
 KEEP = ("none", "failed", "all")
 #: Columns every row has, before the axis values and the metrics.
@@ -71,8 +75,6 @@ def rerun_argv(point: dict[str, Any], run_dir: str | None) -> list[str]:
 def _write_point_params(folder: Path, params: Any) -> None:
     """Writes the point's parameters (its overrides applied) as folder/parameters.toml, the
     ``--params`` of its rerun, and lists it in the folder's manifest.json."""
-    from bws_mj.rundir import MANIFEST, manifest
-
     (folder / POINT_PARAMS).write_text(params.to_toml(), encoding="utf-8")
     old = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
     new = manifest(folder, run_id=old["run_id"], ended=old["ended"])
@@ -92,8 +94,6 @@ def metric_columns(campaign: Any) -> list[str]:
     """Returns the numeric columns a campaign's table will hold, known before any point runs:
     the metrics the run declares (bws_mj.mcap.schemas.METRICS_SCHEMA), their arrays'
     elements, the axes, the seed and wall time, and the fall scores of a supervised one."""
-    from bws_mj.mcap.schemas import METRICS_SCHEMA
-
     cols = ["seed", "point_wall_s", *campaign.axis_columns]
     for name, s in METRICS_SCHEMA["properties"].items():
         kind = s.get("type")
@@ -109,8 +109,6 @@ def metric_columns(campaign: Any) -> list[str]:
 def check_metric(metric: str, campaign: Any, *, option: str = "--metric") -> None:
     """Refuses (SpecError, exit 2) a metric that will not be a numeric column of the table,
     before the first point runs."""
-    from bws_mj.sweep.spec import SpecError
-
     cols = metric_columns(campaign)
     if metric not in cols:
         raise SpecError(f"{option} {metric!r} is not a metric of the campaign's table; valid: "
@@ -120,8 +118,6 @@ def check_metric(metric: str, campaign: Any, *, option: str = "--metric") -> Non
 def _fall_scores(result: Any, controller: Any, params: Any) -> dict[str, Any]:
     """Returns the supervisor's lock time and the fall study's scores (analysis.safety.score)
     after multibody.fall_at_s, each prefixed ``fall_``."""
-    from analysis.safety import score
-
     scores = {f"fall_{k}": v for k, v in score(result, params.multibody.fall_at_s).items()
               if k in FALL_SCORES}
     locked = controller.tripped_at_s
@@ -151,8 +147,6 @@ def run_point(point: dict[str, Any], *, run_dir: str | None = None, keep: str = 
     ``viz_rate_hz``: rate of the 3D scene in run.mcap (None: the point's own ``--viz-rate``).
     """
     t0 = time.perf_counter()
-    from bws_mj.sweep.spec import column_of
-
     row: dict[str, Any] = {"point": point["index"], "key": point["key"], "seed": point["seed"],
                            **{column_of(k): v for k, v in point["values"].items()},
                            "stable": False, "verdict": "failed",
@@ -185,8 +179,6 @@ def run_point(point: dict[str, Any], *, run_dir: str | None = None, keep: str = 
     except Exception as exc:  # noqa: BLE001 -- a point that raises is a row, not the campaign's end
         row["error"] = f"{type(exc).__name__}: {exc}"
         row["reasons"] = f"error: {row['error']}"
-        from bws_mj.rundir import DiskFullError, disk_full_errno
-
         if isinstance(exc, DiskFullError) or disk_full_errno(exc) is not None:
             row["ended"] = "disk-full"
         if run_dir is not None and Path(run_dir).is_dir() and not any(Path(run_dir).iterdir()):

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from bws_mj.htmlreport import write_html
 from bws_mj.sweep.spec import Axis, SpecError, _parse_axis, column_of
 from bws_mj.sweep.table import campaign_info, column_unit, load_table
 
@@ -132,8 +133,6 @@ def write_report(out: Path, *, metric: str | None = None) -> list[Path]:
     lines += ["## Files", ""] + [f"- `{p.name}`" for p in written]
     md = rdir / "summary.md"
     md.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    from bws_mj.htmlreport import write_html
-
     written.append(write_html(md))  # summary.html: the page, its figures embedded
     written.append(md)
     return written

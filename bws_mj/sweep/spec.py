@@ -62,7 +62,9 @@ import numpy as np
 
 from bws_mj.errors import BwsError, ParameterError
 from bws_mj.estimate import check_planned_wall
+from bws_mj.params import ParamSet
 from bws_mj.runspec import RunSpec
+from bws_mj.scenarios import torso_amplitude_for_gait_speed
 from bws_mj.sweep.axes import (  # noqa: F401 - Axis, _parse_axis: read here by the report too
     AXIS_KEYS,
     MAX_POINTS,
@@ -90,8 +92,6 @@ DERIVED_AXES = {"gait_speed_m_per_s": ("torso.amplitude_m",)}
 def derived_overrides(name: str, value: Any) -> dict[str, dict[str, Any]]:
     """Returns the parameters a derived axis (DERIVED_AXES) sets for ``value``; a value out
     of its range is a spec error naming the axis."""
-    from bws_mj.scenarios import torso_amplitude_for_gait_speed
-
     v = _number(f"axis {name!r}", value)
     if not (math.isfinite(v) and 0.0 < v <= 3.0):
         raise SpecError(f"axis {name!r}: a gait speed must be in (0, 3] m/s, got {value!r}")
@@ -174,8 +174,6 @@ def load_spec(path: str | Path) -> Campaign:
 
 def _param_field(name: str) -> tuple[str, str]:
     """Returns (section, field) of a dotted ParamSet name; a spec error names the valid ones."""
-    from bws_mj.params import ParamSet
-
     section, _, fname = name.partition(".")
     sections = ParamSet().to_dict()
     if section not in sections:

@@ -22,6 +22,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Self
 
+from bws_mj.mcap.schemas import METRICS_SCHEMA
+from bws_mj.params import ParamSet
 from bws_mj.sweep.point import STATUS_COLUMNS
 from bws_mj.sweep.spec import Campaign, SpecError
 
@@ -142,16 +144,12 @@ def column_unit(name: str) -> str:
     if "." in name:
         import dataclasses
 
-        from bws_mj.params import ParamSet
-
         section, _, fname = name.partition(".")
         sec = getattr(ParamSet(), section, None)
         for f in dataclasses.fields(sec) if dataclasses.is_dataclass(sec) else ():
             if f.name == fname:
                 return str(f.metadata.get("unit", ""))
         return ""
-    from bws_mj.mcap.schemas import METRICS_SCHEMA
-
     props = METRICS_SCHEMA["properties"]
     base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
     for key in (name, base):

@@ -11,6 +11,8 @@ import uuid
 from pathlib import Path
 from typing import Any, Literal, Self
 
+from bws_mj.interrupts import stop_on_signals
+from bws_mj.progress import Progress
 from bws_mj.sweep.execute import POLL_S, TASK_WEIGHT, dask_client
 
 
@@ -64,8 +66,6 @@ class TaskExecutor:
         self.cancelled = False
 
     def __enter__(self) -> Self:
-        from bws_mj.interrupts import stop_on_signals
-
         try:
             self._request = self._stack.enter_context(stop_on_signals(keep=True))
             if self._client is None:
@@ -73,8 +73,6 @@ class TaskExecutor:
                     dask_client(self._scheduler, self._workers))
             self.workers = max(1, len(self._client.scheduler_info().get("workers", {})))
             from distributed import as_completed
-
-            from bws_mj.progress import Progress
 
             self._done = as_completed([], loop=self._client.loop)
             self._bar = Progress(f"bws {self._label}", 0, "runs", enabled=self._progress,

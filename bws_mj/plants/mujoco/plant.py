@@ -41,14 +41,13 @@ from bws_mj.plants.mujoco.kernels import (
     sense,
 )
 from bws_mj.plants.mujoco.model import ROPE_SECTIONS, TORSO_JOINT, ModelOptions
+from bws_mj.runlabel import current
 from bws_mj.signals import PLANT_STATE, PULLEY_STATE, ROPE_TENSIONS
 
 __all__ = ["EFFECTS", "MujocoPlant", "replay_pose", "scene_model", "substeps_for"]
 
 
 def _mujoco_warning(message: str) -> None:
-    from bws_mj.runlabel import current
-
     run = current()
     where = f" in run {run}" if run else ""
     print(f"MuJoCo warning{where}: {message.strip()}", file=sys.stderr)
