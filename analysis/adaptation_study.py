@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from analysis import adaptive_design as ad
+from analysis.plotting import pyplot
 from analysis.report import Figures, markdown, na, table, verdict_cell, write_report
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import DEFAULTS, ParamSet, load_params
@@ -116,8 +118,6 @@ def paper_structure_2khz() -> ParamSet:
     """Returns the best adaptive set of the paper's own structure at 2 kHz, designed as the
     shipped ones (analysis.adaptive_design) on the PD part of rate_2khz (not delay-robust:
     no delay-robust gains of that structure exist at 2 kHz below ~32 N, analysis.gain_design)."""
-    from analysis import adaptive_design as ad
-
     base = load_params("rate_2khz")
     base = base.replace({"adaptation": {"initial_estimate_ratio": 1.0, "box_low_ratio": 1.0,
                                         "box_high_ratio": 1.0}, "design": base.to_dict()["design"]})
@@ -220,8 +220,6 @@ def long_runs(*, duration_s: float = LONG_DURATION_S, plants: tuple[str, ...] = 
 
 
 def _plot(out: Path, rows: list[dict[str, Any]]) -> list[Path]:
-    from analysis.plotting import pyplot
-
     figs = Figures(out)
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -246,8 +244,6 @@ def run_study(out: Path, *, long: bool = False, long_duration_s: float = LONG_DU
     """Runs the study, writes out/adaptation.{json,md} and figures; returns the data."""
     out = Path(out)
     rows = [row for pl in plants for row in mismatch(plant=pl)]
-    from analysis import adaptive_design as ad
-
     data: dict[str, Any] = {"mismatch": rows, "targets": targets(),
                             "settling": [ad.evaluate(n, duration_s=SETTLE_DURATION_S)
                                          for n in ad.ADAPTIVE_SETS]}

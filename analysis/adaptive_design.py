@@ -36,6 +36,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from analysis.gain_design import gainset_path
 from bws_mj import stability as st
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import DEFAULTS, ParamSet, load_params
@@ -259,8 +260,6 @@ def toml_text(d: dict[str, Any], base_text: str) -> str:
 
 def write_all(directory: Path) -> list[dict[str, Any]]:
     """Designs every set of ADAPTIVE_SETS and writes DIRECTORY/NAME.toml; returns the designs."""
-    from analysis.gain_design import gainset_path
-
     out = []
     for name in ADAPTIVE_SETS:
         d = design(name)

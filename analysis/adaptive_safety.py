@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from bws_mj import stability as st
 from bws_mj.loop import RunResult, simulate
 from bws_mj.params import ParamSet
 from bws_mj.runspec import RunSpec
@@ -140,8 +141,6 @@ def a4_stability_floor(
     a_hat(0) with a_hat_6 = a6, which (A11) reaches within a second). Bisection on
     [1e-3 a4, a4]; assumes one crossing. ``rate_hz`` None: :func:`table1_rate_hz`.
     """
-    from bws_mj import stability as st
-
     p = params or ParamSet()
     rate_hz = rate_hz or table1_rate_hz()
     a = p.device.a_vector()

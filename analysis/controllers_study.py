@@ -35,12 +35,16 @@ from pathlib import Path
 from typing import Any
 
 from analysis import drive_design as dd, loop_margins as lm
+from analysis.cascade_design import DelayedController
 from analysis.plotting import pyplot
 from analysis.report import Figures, figure_links, markdown, table, write_report
 from analysis.tasks import submit
 from bws_mj.errors import ParameterError
+from bws_mj.loop import simulate
 from bws_mj.params import DEFAULTS, ParamSet, load_params, shipped_gainsets
 from bws_mj.runspec import RunSpec
+from bws_mj.scenarios import Scenario
+from controllers import make_controller
 
 CONTROLLERS = ("model-based", "force-integral", "adaptive-force-integral", "lqg", "cascade")
 RATES_HZ = (500.0, 1000.0, 2000.0, 5000.0)
@@ -150,11 +154,6 @@ def run_task(design: dict[str, Any], rope: str, rope_scale: float, duration_s: f
 
 def _run(design: dict[str, Any], rope: str, rope_scale: float, duration_s: float,
          seed: int) -> dict[str, Any]:
-    from analysis.cascade_design import DelayedController
-    from bws_mj.loop import simulate
-    from bws_mj.scenarios import Scenario
-    from controllers import make_controller
-
     c, rate, zn = design["controller"], design["rate_hz"], design["torso_noise_m"]
     params = ParamSet().replace(design["sections"])  # what the controller assumes
     k = params.device.rope_stiffness_n_per_m * rope_scale

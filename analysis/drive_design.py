@@ -35,7 +35,12 @@ import numpy as np
 
 from analysis import loop_margins as lm
 from bws_mj.errors import ParameterError
+from bws_mj.loop import simulate as run_loop
 from bws_mj.params import DEFAULTS, ParamSet
+from bws_mj.runspec import RunSpec
+from bws_mj.scenarios import Scenario
+from controllers import make_controller
+from controllers.lqg import LqgController
 
 
 @dataclass(frozen=True)
@@ -182,8 +187,6 @@ def lqg_sections(params: ParamSet, spec: DesignSpec, r: float, qi: float,
 
 def lqg_linear(params: ParamSet, control_rate_hz: float) -> lm.LinearController:
     """Returns the lqg controller of ``params`` as a linear map, from its kernel."""
-    from controllers.lqg import LqgController
-
     c = LqgController(params, 1.0 / control_rate_hz, torque_limit_nm=0.0)
     return lm.linearise(c, c.dynamic_slots())
 
@@ -343,12 +346,7 @@ def simulate_mujoco(design: Design, *, duration_s: float = DEFAULTS.run.duration
     """Returns the design's runs on the MuJoCo plant with every effect (the measurement delay
     where the design has one: the plant holds one period), constant 300 N, partial
     compensation, one row per rope model."""
-    from bws_mj.loop import simulate as run_loop
     from bws_mj.plants.mujoco.plant import MujocoPlant
-    from bws_mj.runspec import RunSpec
-    from bws_mj.scenarios import Scenario
-    from controllers import make_controller
-
     s = design.spec
     rows = []
     for rope, opts in MUJOCO_ROPES.items():
@@ -372,8 +370,6 @@ def simulate(design: Design, *, duration_s: float = DEFAULTS.run.duration_s, kee
     """Returns the run of the design on the lumped plant with its delay, servo limit and
     the spec's sensor noises (analysis.drive_sim), constant 300 N, partial compensation."""
     from analysis.drive_sim import simulate_drive
-    from controllers import make_controller
-
     s = design.spec
     ctrl = make_controller(design.controller, design.params, 1.0 / s.control_rate_hz)
     return simulate_drive(design.params, ctrl, s.control_rate_hz, delay_periods=s.delay_periods,

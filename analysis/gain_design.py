@@ -72,6 +72,7 @@ from bws_mj.params import DEFAULTS, ParamSet, load_params, shipped_gainsets
 from bws_mj.plants.lumped import LumpedPlant
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import Scenario
+from controllers.force_integral import ForceIntegralController
 from controllers.paper import PaperController
 
 #: Targets of issue 7 for the practical gain sets.
@@ -131,8 +132,6 @@ class GainSet:
 
 def _force_integral(params: ParamSet, period_s: float, lambda_i: float,
                     torque_limit_nm: float = 0.0) -> PaperController:
-    from controllers.force_integral import ForceIntegralController
-
     return ForceIntegralController(params, period_s, lambda_i, torque_limit_nm)
 
 

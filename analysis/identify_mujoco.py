@@ -30,6 +30,8 @@ from analysis.identify_log import IdentifyError, Log, read_log
 from analysis.identify_model import FitParam, with_values
 from bws_mj.errors import ParameterError
 from bws_mj.params import ParamSet
+from bws_mj.plants.mujoco.effects import EFFECTS
+from bws_mj.plants.mujoco.plant import MujocoPlant
 
 #: The parameters ``bws identify --plant mujoco --fit`` knows, by name.
 MUJOCO_FIT_PARAMS: dict[str, FitParam] = {
@@ -59,8 +61,6 @@ UNSUPPORTED = {
 def _plant_options(log: Log) -> dict[str, Any]:
     """Returns the MujocoPlant effects of the log's run (its metrics.json), or raises
     IdentifyError where the log is not of a MuJoCo plant a rollout can hold."""
-    from bws_mj.plants.mujoco.effects import EFFECTS
-
     m = log.metrics
     if m.get("plant") != "mujoco" or not isinstance(m.get("plant_options"), dict):
         raise IdentifyError(
@@ -91,8 +91,6 @@ class MujocoRollout:
     rows for a ParamSet (``__call__``), rolled out from the run's start."""
 
     def __init__(self, log: Log, opts: dict[str, Any], params: ParamSet):
-        from bws_mj.plants.mujoco.plant import MujocoPlant
-
         self.log, self.opts = log, opts
         self._plant = MujocoPlant
         c = log.columns

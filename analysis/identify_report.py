@@ -14,7 +14,9 @@ import numpy as np
 
 from analysis.identify_fit import FitResult
 from analysis.identify_log import CHANNELS, Log
+from analysis.plotting import pyplot, save_figure
 from bws_mj.params import ParamSet
+from bws_mj.results import write_json
 
 #: The model of each --plant, as identify.md names it.
 MODEL_TEXT = {
@@ -122,8 +124,6 @@ def write_report(result: FitResult, log: Log, out: Path, *, params_label: str,
                          for i, a in enumerate(result.names)},
         "notes": log.notes,
     }
-    from bws_mj.results import write_json
-
     (out / "identified.toml").write_text(identified_toml(result, log, params_label),
                                          encoding="utf-8")
     write_json(out / "identify.json", rep)
@@ -201,8 +201,6 @@ def _markdown(result: FitResult, log: Log, rep: dict[str, Any], figs: list[str])
 
 def _plots(result: FitResult, log: Log, out: Path) -> list[str]:
     from scipy.signal import welch
-
-    from analysis.plotting import pyplot, save_figure
 
     plt = pyplot()
     t = log.t

@@ -44,9 +44,10 @@ import scipy.linalg
 import scipy.optimize
 
 from bws_mj.params import DeviceParams, ParamSet
-from bws_mj.plants.lumped import state_space
+from bws_mj.plants.lumped import Discretization, state_space
 from bws_mj.record import flat
 from bws_mj.signals import MEASUREMENT
+from controllers import kernel, make_controller
 
 N_MEAS = len(MEASUREMENT)
 #: Points of the frequency grid (log-spaced from GRID_LOW x Nyquist, plus linear).
@@ -406,8 +407,6 @@ def paper_linear(params: ParamSet, controller: str, control_rate_hz: float) -> L
     """Returns the linear map of a controller of the paper's structure (model-based,
     force-integral; the adaptive ones with their estimates frozen at a_hat(0)) at the rate,
     from its kernel (:func:`linearise`)."""
-    from controllers import kernel, make_controller
-
     c: Any = make_controller(controller, params, 1.0 / control_rate_hz)  # a paper-structure one
     if c.adaptive:  # adaptation off: the law at its initial estimates is linear
         c.cfg["a"][0] = c.initial_estimates()
@@ -445,8 +444,6 @@ def torso_error_response(params: ParamSet, ctrl: LinearController, control_rate_
     motion z = Z exp(j w t), the controller seeing z, z', z'' through ``mask`` (partial
     compensation: z only). The plant's torso input is sampled as ``bws_mj.plants.lumped``
     samples it (first-order hold)."""
-    from bws_mj.plants.lumped import Discretization
-
     plant, A, n_p = _closed_loop_with_inputs(params, ctrl, control_rate_hz, delay_periods,
                                              rope_scale)
     dev = plant_device(params, rope_scale)

@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from analysis.plotting import save_figure
+from bws_mj.htmlreport import write_html
+from bws_mj.mcap.provenance import reproducible_data
 from bws_mj.results import write_json
 
 
@@ -61,9 +63,6 @@ def write_report(out: Path, stem: str, data: Mapping[str, Any], text: str) -> No
     """Writes ``out/STEM.json`` (``data``), ``out/STEM.md`` (the markdown ``text``, see
     :func:`markdown`) and ``out/STEM.html``, the page of the markdown with its figures
     embedded (:func:`bws_mj.htmlreport.write_html`)."""
-    from bws_mj.htmlreport import write_html
-    from bws_mj.mcap.provenance import reproducible_data
-
     write_json(out / f"{stem}.json", reproducible_data(data))
     (out / f"{stem}.md").write_text(text, encoding="utf-8")
     write_html(out / f"{stem}.md")

@@ -22,7 +22,7 @@ from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import run_and_save
 from bws_mj.runspec import RunSpec
-from bws_mj.scenarios import COMPENSATIONS, Scenario
+from bws_mj.scenarios import COMPENSATIONS, Scenario, torso_series
 from controllers import CONTROLLERS
 
 VARIANT_LABEL = {"full": "variant 1 (full)", "partial": "variant 2 (partial)",
@@ -90,8 +90,6 @@ def _fig05_torso(plt: Any, runs: dict[tuple[str, str], RunResult],
     """Fig. 5: the disturbance."""
     r0 = runs[("model-based", "full")]
     t = r0["t_s"]
-    from bws_mj.scenarios import torso_series
-
     sel = t <= 3.0
     zz = torso_series(t[sel], r0.scenario.vector(params))
     fig, ax = plt.subplots(3, 1, figsize=(7, 6), sharex=True)

@@ -15,6 +15,7 @@ from analysis.plotting import range_text
 from bws_mj.loop import RunResult
 from bws_mj.params import ParamSet
 from bws_mj.scenarios import COMPENSATIONS
+from bws_mj.stability import sampled_map
 from controllers import CONTROLLERS
 
 #: "Nearly identical" (claim 1): RMS difference of the force traces over the window, as a
@@ -182,8 +183,6 @@ def _estimates_numbers(r: RunResult, params: ParamSet) -> tuple[dict[str, Any], 
     # The sampled loop with the estimates frozen where the run ended (bws_mj.stability).
     rho_end = None
     if finite:
-        from bws_mj.stability import sampled_map
-
         J = sampled_map(params, "adaptive", r.metrics["control_rate_hz"], estimates=ah[-1])
         lam = np.linalg.eigvals(J)
         fast = lam[np.abs(lam - 1.0) > 0.01]  # leave out the slow poles at -Lambda, -k_s/b_s

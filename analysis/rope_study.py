@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from analysis.report import markdown, table, write_report
 from analysis.tasks import submit
 from bws_mj.errors import BwsError
 from bws_mj.loop import simulate
@@ -93,8 +94,6 @@ def run_study(out: Path, *, gainsets: tuple[str, ...] = DEFAULT_GAINSETS,
     Each run is a task of ``executor`` (``submit(fn, *args) -> handle`` with ``result()``:
     ``bws_mj.sweep.tasks.TaskExecutor``, as ``bws study controllers`` uses it); ``None``
     runs them here, one after another."""
-    from analysis.report import markdown, write_report
-
     cases = [(gs, preset, f) for gs in gainsets for preset in presets for f in INERTIA_FACTORS]
     tasks = [submit(executor, run_case, gs, preset, f, duration_s, max_error_n)
              for gs, preset, f in cases]
@@ -131,8 +130,6 @@ def _report_lines(data: dict[str, Any], gainsets: tuple[str, ...],
                   presets: tuple[str, ...]) -> list[str]:
     """Returns the lines of rope.md: the setting, the table of runs, the verdicts that
     depend on the pulley inertia, whether adapting helps and the refused runs."""
-    from analysis.report import table
-
     duration_s, max_error_n, rows = data["duration_s"], data["max_error_N"], data["rows"]
     flips = data["verdicts_that_depend_on_pulley_inertia"]
     lines = [

@@ -17,7 +17,7 @@ import numpy as np
 
 from analysis.plotting import pyplot, save_figure
 from analysis.report import markdown, na, table, verdict_cell, write_report
-from bws_mj.loop import RunResult
+from bws_mj.loop import RunResult, default_rate_hz
 from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import run_and_save
@@ -62,8 +62,6 @@ def run_study(params: ParamSet, out: Path, *, controller: str = "model-based",
     run.mcap (None: ``bws_mj.mcap.VIZ_RATE_HZ``).
     """
     if rate_hz is None:
-        from bws_mj.loop import default_rate_hz
-
         rate_hz = default_rate_hz(params, controller)
     out = prepare_out_dir(out)
     fall_at = params.multibody.fall_at_s

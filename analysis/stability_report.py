@@ -15,8 +15,17 @@ from typing import Any
 
 import numpy as np
 
-from analysis import lyapunov
-from analysis.gain_design import RADIUS_TARGET
+from analysis import adaptive_safety as ads, gain_design as gd, gain_design_mujoco as gdm, lyapunov
+from analysis.gain_design import (
+    RADIUS_TARGET,
+    design_rates_hz,
+    evaluate_all,
+    load_gainset,
+    paper_structure_gainset_names,
+    paper_structure_limit,
+    run as gd_run,
+)
+from analysis.gain_design_mujoco import evaluate_mujoco
 from analysis.report import markdown, table, write_report
 from analysis.stability_plots import plot_all
 from bws_mj import stability as st
@@ -217,8 +226,6 @@ def build(
         params, spec, rate, measurement_delay=True)
     runner = None
     if controller == "force-integral" or callable(spec):
-        from analysis.gain_design import run as gd_run
-
         runner = lambda p, sc, c, f: gd_run(p, sc, c, f)
     rep["minimum_rate"] = minimum_rate_section(params, spec, run=runner)
     series: dict[str, dict[str, np.ndarray]] = {}
@@ -252,20 +259,13 @@ def _design_studies(params: ParamSet, *, gainsets: bool, mujoco: bool,
     and the adaptive-safety study."""
     studies: dict[str, Any] = {}
     if gainsets:
-        from analysis.gain_design import design_rates_hz, evaluate_all, paper_structure_limit
-
         studies["gainsets"] = evaluate_all()
         # At the rates the shipped gain sets were designed for.
         studies["paper_structure_limit"] = [paper_structure_limit(f) for f in design_rates_hz()]
     if mujoco:
-        from analysis.gain_design import load_gainset, paper_structure_gainset_names
-        from analysis.gain_design_mujoco import evaluate_mujoco
-
         studies["mujoco"] = [row for n in paper_structure_gainset_names()
                              for row in evaluate_mujoco(load_gainset(n))]
     if adaptive_safety:
-        from analysis import adaptive_safety as ads
-
         floor = ads.a4_stability_floor(params)
         studies["adaptive_safety"] = {
             "a4_stability_floor_ns_per_m": floor,
@@ -410,8 +410,6 @@ def _md_lyapunov(lyapunov: dict[str, Any]) -> list[str]:
 
 def _md_gainsets(rep: dict[str, Any]) -> list[str]:
     """Returns the section of the gain sets for practical rates (lumped plant)."""
-    from analysis import gain_design as gd
-
     L: list[str] = []
     force_n = ParamSet().reference.constant_force_n  # the gain sets keep the reference
     L += ["", (f"## Gain sets for practical rates (lumped, {gd.EVAL_COMPENSATION} compensation, "
@@ -436,8 +434,6 @@ def _md_gainsets(rep: dict[str, Any]) -> list[str]:
 
 def _md_mujoco(rows: list[dict[str, Any]]) -> list[str]:
     """Returns the section of the gain sets on the MuJoCo plant."""
-    from analysis import gain_design as gd, gain_design_mujoco as gdm
-
     L: list[str] = []
     force_n = ParamSet().reference.constant_force_n
     L += ["", (f"## Gain sets on the MuJoCo plant ({gd.EVAL_COMPENSATION} compensation, {force_n:g} N, "

@@ -21,6 +21,7 @@ from bws_mj.params import DEFAULTS, ParamSet
 from bws_mj.runner import RunStore
 from bws_mj.runspec import RunSpec
 from bws_mj.scenarios import COMPENSATIONS, REFERENCES, Scenario, compensation_text
+from bws_mj.stability import default_control_rate_hz
 from controllers import CONTROLLERS, make_controller
 
 #: The closed-loop runs of a scenario, by (reference, controller, compensation).
@@ -126,8 +127,6 @@ def submit_closed_loop(
     only: list[tuple[str, str, str]] | None = None,
 ) -> Pending:
     """Returns the handles of :func:`closed_loop`'s runs, submitted to ``store`` in its order."""
-    from bws_mj.stability import default_control_rate_hz
-
     rate = rate_hz or default_control_rate_hz(params)
     dur = duration_s(quick=quick)
     pending: Pending = []

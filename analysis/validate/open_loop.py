@@ -25,6 +25,7 @@ from analysis.validate.common import (
     rms,
     static_phi,
 )
+from bws_mj.estimate import STUDY_RUN_WALL_S
 from bws_mj.params import ParamSet
 from bws_mj.plants.lumped import state_space
 from bws_mj.runner import RunStore
@@ -180,8 +181,6 @@ def submit_open_loop(
     freqs = dwell_frequencies_hz(params, quick=quick)
     # Each task's weight for the progress line: its runs' periods (both plants, or the
     # MuJoCo one of a dwell), stepped in Python (a torque program has no compiled kernel).
-    from bws_mj.estimate import STUDY_RUN_WALL_S
-
     start, per = STUDY_RUN_WALL_S["python"]
     step = store.call(_torque_step, params, mj_params, make_plant, options, quick=quick,
                       weight=2 * (start + (1.0 if quick else 3.0) * RATE_HZ * per))

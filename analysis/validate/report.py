@@ -57,6 +57,7 @@ from analysis.validate.rope_checks import (
 from bws_mj.params import ParamSet
 from bws_mj.results import prepare_out_dir
 from bws_mj.runner import RunStore
+from bws_mj.stability import default_control_rate_hz
 
 TITLE = "# Lumped model against the MuJoCo multibody model"
 
@@ -169,8 +170,6 @@ def run_validation(
     params = params or ParamSet()
     mj_params = mujoco_params or params
     say = progress or (lambda s: None)
-    from bws_mj.stability import default_control_rate_hz
-
     rate = default_control_rate_hz(params)
     # Every run is submitted first, in the order of the serial report (the store numbers its
     # folders so), then the results are taken in that order; without an executor each is

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import Any
 
+from analysis.gain_design import load_gainset, paper_structure_gainset_names
 from analysis.report import table, verdict_cell
 from bws_mj import stability as st
 from bws_mj.loop import simulate
@@ -68,8 +69,6 @@ def gainset_rope_check(*, quick: bool = False, names: list[str] | None = None) -
     """Returns, per shipped gain set (``quick``: QUICK_SETS) and rope model, the MuJoCo
     sampled loop's spectral radius and a closed-loop run's force error (the set's design
     controller at its design rate)."""
-    from analysis.gain_design import load_gainset, paper_structure_gainset_names
-
     rows = []
     for name in names or (list(QUICK_SETS) if quick else paper_structure_gainset_names()):
         gs = load_gainset(name)
@@ -163,8 +162,6 @@ def stiffness_mismatch(*, quick: bool = False) -> list[dict[str, Any]]:
     for controller, gains in MISMATCH_SETS:
         g = load_params(gains)
         rate = g.design.control_rate_hz
-        from analysis.gain_design import load_gainset
-
         gs = load_gainset(gains)
         spec: st.ControllerSpec = gs.controller_spec() if controller == gs.controller else controller
         for f in (QUICK_MISMATCH_FACTORS if quick else MISMATCH_FACTORS):
