@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import ScenarioError
-from bws_mj.params import DEFAULTS, ParamSet
+from bws_mj.params import ADAPTATION_LAWS, DEFAULTS, ROPE_PRESETS, ParamSet
 from bws_mj.rundesign import (  # noqa: F401 - the design checks, as the commands import them
     RATE_COMPUTED,
     RATE_FROM_DESIGN,
@@ -119,8 +119,6 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
                         "integral), lqg (discrete LQR with a Kalman filter) and cascade (PI force "
                         "loop around a motor-velocity loop, notch at the device's mode), the last "
                         "two for a drive with delay (bws design) (default %(default)s)")
-    from bws_mj.params import ADAPTATION_LAWS
-
     p.add_argument("--adaptation", choices=ADAPTATION_LAWS, default=None,
                    help="adaptation law of the adaptive controllers: paper (A11) or a robust one "
                         "(docs/robust_adaptation.md); its constants come from [adaptation] of "
@@ -145,8 +143,6 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N",
                    help="seed of every random effect (sensor noise) (default %(default)s)")
     add_force_arg(p)
-    from bws_mj.params import ROPE_PRESETS
-
     p.add_argument("--rope-preset", choices=ROPE_PRESETS, default=None, metavar="NAME",
                    help="the sectioned rope's make (with --plant mujoco --rope sectioned): "
                         f"{', '.join(ROPE_PRESETS)}; sets [rope] preset over --params "

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.params import load_params
 
 #: The highest control rate accepted [Hz].
 MAX_RATE_HZ = 1.0e6
@@ -98,7 +99,6 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from analysis import drive_design as dd, loop_margins as lm
     from analysis.design_report import write
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
 
     t0 = time.perf_counter()

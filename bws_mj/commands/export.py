@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.errors import BwsError
 
 
 def add_parser(sub) -> None:
@@ -31,7 +32,6 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from bws_mj.errors import BwsError
     from bws_mj.mcap import read_timeseries
     from bws_mj.results import prepare_out_dir, write_json
 

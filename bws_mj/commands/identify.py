@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.params import load_params
 
 
 def add_parser(sub) -> None:
@@ -56,7 +57,6 @@ def run(args: argparse.Namespace) -> int:
     import math
 
     from analysis import identify as idf
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
 
     for opt, v in (("--start", args.start), ("--end", args.end)):

@@ -20,6 +20,7 @@ import json
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.errors import BwsError
 
 
 def add_parser(sub) -> None:
@@ -35,8 +36,6 @@ def add_parser(sub) -> None:
 
 
 def _mcap_of(run_arg: Path) -> Path:
-    from bws_mj.errors import BwsError
-
     path = run_arg / "run.mcap" if run_arg.is_dir() else run_arg
     if not path.is_file():
         where = (f"the folder {str(run_arg)!r} holds no run.mcap" if run_arg.is_dir()
@@ -63,7 +62,6 @@ def _scale(info) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.errors import BwsError
     from bws_mj.mcap import layout_text
 
     out: Path = args.out

@@ -19,7 +19,8 @@ from bws_mj.commands.common import (
     positive_float,
     spec_from_args,
 )
-from bws_mj.render import BACKENDS, RenderSettings
+from bws_mj.loop.verdict import verdict_line
+from bws_mj.render import BACKENDS, RenderSettings, render_scenario
 
 
 def _int(text: str) -> int:
@@ -85,8 +86,6 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.render import render_scenario
-
     settings = RenderSettings(
         width=args.width,
         height=args.height,
@@ -114,8 +113,6 @@ def run(args: argparse.Namespace) -> int:
         f"({stats['backend']}: {stats['gl_renderer']}) -> {args.out} (+ {stats['sidecar_dir']})"
     )
     if m["verdict"] != "ok":
-        from bws_mj.loop.verdict import verdict_line
-
         print(f"bws render: {verdict_line(m)}", file=sys.stderr)
     if not m["stable"]:
         print(f"bws render: {m['message']}", file=sys.stderr)

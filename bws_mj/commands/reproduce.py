@@ -16,7 +16,8 @@ from bws_mj.commands.common import (
     positive_float,
     record_design,
 )
-from bws_mj.params import DEFAULTS
+from bws_mj.params import DEFAULTS, load_params
+from controllers import CONTROLLERS
 
 
 def add_parser(sub) -> None:
@@ -35,10 +36,7 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.reproduce import reproduce
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
-    from controllers import CONTROLLERS
-
     params = load_params(args.params)
     # Section 7 runs both of the paper's controllers on these gains.
     design = design_for_run(params, CONTROLLERS, name=params_label(args.params),

@@ -20,6 +20,8 @@ from bws_mj.commands.common import (
     positive_float,
     record_design,
 )
+from bws_mj.errors import ScenarioError
+from bws_mj.params import load_params
 
 #: The gain set the fall study runs by default (the MuJoCo plant at its design rate).
 DEFAULT_GAINSET = "rate_2khz"
@@ -43,8 +45,6 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.safety import run_study
-    from bws_mj.errors import ScenarioError
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
 
     params = load_params(args.params)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from bws_mj.commands.common import add_output_args, add_scenario_args, out_path, spec_from_args
 from bws_mj.errors import ScenarioError
+from bws_mj.loop.verdict import verdict_line
 from bws_mj.runspec import RunSpec, load_spec
 
 #: The options that describe the run (a --spec describes it whole): (dest, default, flag).
@@ -50,7 +51,6 @@ def spec_of(args: argparse.Namespace) -> RunSpec:
 
 def run(args: argparse.Namespace) -> int:
     # The loop and the writers load when a run is made, not for every `bws` command's parser.
-    from bws_mj.loop.verdict import verdict_line
     from bws_mj.runner import run_and_save
 
     spec = spec_of(args)

@@ -20,13 +20,14 @@ from bws_mj.commands.common import (
     params_label,
     positive_float,
 )
+from bws_mj.errors import ScenarioError
+from bws_mj.params import load_params
+from bws_mj.stability import ANALYSABLE
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("stability", help="stability of a gain set: continuous, sampled, Lyapunov",
                        description=__doc__)
-    from bws_mj.stability import ANALYSABLE
-
     p.add_argument("--controller", choices=ANALYSABLE, default=None,
                    help="controller analysed (default: the first controller the gains were "
                         "designed for, [design] of --gainset or --params: model-based for Table 1; "
@@ -56,9 +57,6 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.stability_report import build, summary_lines
-    from bws_mj.errors import ScenarioError
-    from bws_mj.params import load_params
-
     if args.lyapunov_duration < 0:
         raise ScenarioError(f"--lyapunov-duration must be >= 0 s, got {args.lyapunov_duration}")
     if args.params is not None and args.gainset is not None:  # one would be dropped

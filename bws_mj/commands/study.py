@@ -22,7 +22,8 @@ import dataclasses
 from typing import Any
 
 from bws_mj.commands.common import int_at_least, out_path, positive_float
-from bws_mj.params import DEFAULTS
+from bws_mj.errors import ParameterError, ScenarioError
+from bws_mj.params import DEFAULTS, ROPE_PRESETS, load_params
 
 STUDIES = ("adaptation", "controllers", "rope")
 #: Simulated time [s] of each long run of ``--long`` (the default of --long-duration).
@@ -93,8 +94,6 @@ def add_parser(sub) -> None:
 
 def _run_rope(args: argparse.Namespace) -> int:
     from analysis.rope_study import DEFAULT_GAINSETS, run_study
-    from bws_mj.errors import ParameterError
-    from bws_mj.params import ROPE_PRESETS, load_params
     from bws_mj.results import study_root
 
     gainsets = tuple(x.strip() for x in (args.gainsets or ",".join(DEFAULT_GAINSETS)).split(",")
@@ -140,8 +139,6 @@ def _executor(args: argparse.Namespace, label: str) -> Any:
 
 def _refuse_ignored(args: argparse.Namespace) -> None:
     """Refuses (exit 2) an option that the chosen study does not read."""
-    from bws_mj.errors import ScenarioError
-
     given = [name for names in STUDY_OPTIONS.values() for name in names
              if name not in STUDY_OPTIONS[args.study]
              and getattr(args, name) != _UNSET.get(name)]
@@ -156,7 +153,6 @@ def run(args: argparse.Namespace) -> int:
     _refuse_ignored(args)
     if args.study == "rope":
         return _run_rope(args)
-    from bws_mj.errors import ScenarioError
     from bws_mj.results import study_root
 
     if args.study == "controllers":
@@ -191,7 +187,6 @@ def _controllers(args: argparse.Namespace) -> int:
     import sys
 
     from analysis.controllers_study import CONTROLLERS, QUICK, Grid, run_study as run_controllers
-    from bws_mj.errors import ScenarioError
     from bws_mj.results import study_root
 
     grid = QUICK if args.quick else Grid()

@@ -19,7 +19,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from bws_mj.commands.common import int_at_least, out_path
+from bws_mj.commands.common import add_viz_rate_arg, int_at_least, out_path
+from bws_mj.errors import ScenarioError
 
 _positive_int = int_at_least(1)
 
@@ -43,8 +44,6 @@ def add_parser(sub) -> None:
                    help="per-point files (metrics.json, timeseries.csv) under DIR/runs/: none, "
                         "failed points only, or all (default %(default)s)")
     p.add_argument("--mcap", action="store_true", help="with --keep: also each kept point's run.mcap")
-    from bws_mj.commands.common import add_viz_rate_arg
-
     add_viz_rate_arg(p, default=None, what="each kept run.mcap",
                      default_text="each point's viz_rate option, else 60")
     p.add_argument("--limit", type=_positive_int, metavar="N", help="run only the first N points")
@@ -58,8 +57,6 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.errors import ScenarioError
-
     if args.spec == "report":
         if args.report_dir is None:
             raise ScenarioError("`bws sweep report DIR` needs the campaign directory DIR")

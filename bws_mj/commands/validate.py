@@ -30,6 +30,8 @@ from bws_mj.commands.common import (
     params_label,
     record_design,
 )
+from bws_mj.params import load_params
+from controllers import CONTROLLERS
 
 
 def add_parser(sub) -> None:
@@ -67,10 +69,7 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from analysis.validate import run_validation
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
-    from controllers import CONTROLLERS
-
     params = load_params(args.params)
     # The closed-loop study runs both of the paper's controllers on these gains.
     overridden = check_design(params, CONTROLLERS, name=params_label(args.params), force=args.force)

@@ -13,14 +13,15 @@ import sys
 from pathlib import Path
 
 from bws_mj.commands.common import nonnegative_int, positive_float
+from bws_mj.errors import BackendError, ScenarioError
+from bws_mj.scenarios import COMPENSATIONS
+from controllers import names
 
 #: Environment variables through which a window system is reached.
 DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY")
 
 
 def add_parser(sub) -> None:
-    from bws_mj.scenarios import COMPENSATIONS
-
     p = sub.add_parser("viewer", help="interactive viewer on the dm_control environment",
                        description=__doc__)
     p.add_argument("--task", choices=("hold_force", "sigmoid_profile", "legs_give_way"),
@@ -48,8 +49,6 @@ def has_display() -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.errors import BackendError, ScenarioError
-
     if not has_display():
         raise BackendError(
             "no display: the interactive viewer needs a window system (DISPLAY or "
@@ -57,8 +56,6 @@ def run(args: argparse.Namespace) -> int:
             "to render the run offscreen instead"
         )
     from bws_mj import suite
-    from controllers import names
-
     if args.controller != "none" and args.controller not in names():
         raise ScenarioError(
             f"unknown controller {args.controller!r}; valid: none, {', '.join(names())}")
