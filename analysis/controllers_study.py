@@ -27,6 +27,7 @@ against the best controller of a good structure (lqg, cascade), point by point.
 
 from __future__ import annotations
 
+import csv
 import math
 import time
 from collections.abc import Callable
@@ -285,8 +286,6 @@ def _f(v: float | None, s: str = ".2f") -> str:
 
 
 def _write(out: Path, grid: Grid, data: dict[str, Any]) -> None:
-    import csv
-
     rows = data["rows"]
     cols = [_col(r, z) for r in grid.ropes for z in grid.torso_noises_m]
     scales = " / ".join(f"{s:g}x" for s in grid.rope_scales)

@@ -3,6 +3,7 @@ DIR/design.md with its figures, DIR/design.json."""
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,8 +19,6 @@ from bws_mj.params import ParamSet
 
 
 def _toml_value(v: Any) -> str:
-    import json
-
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):

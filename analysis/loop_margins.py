@@ -34,6 +34,7 @@ force of 10^5 N per metre) it reports wrong crossings: tests/test_loop_margins.p
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -94,8 +95,6 @@ def plant_device(params: ParamSet, rope_scale: float = 1.0,
                  scales: dict[str, float] | None = None) -> DeviceParams:
     """Returns the device of ``params`` with its rope stiffness x ``rope_scale`` and any
     other field x its factor in ``scales`` ({field name: factor})."""
-    import dataclasses
-
     d = params.device
     over = {k: getattr(d, k) * float(v) for k, v in (scales or {}).items()}
     over["rope_stiffness_n_per_m"] = d.rope_stiffness_n_per_m * float(rope_scale)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import NoReturn
 
@@ -97,8 +98,6 @@ def _no_gl_in_this_process(args: list[str]) -> None:
     printed a traceback (BrokenPipeError) onto bws's stderr when a signal ended bws's start-up
     beside it."""
     global _GL_DISABLED_BY_BWS
-    import os
-
     command = next((a for a in args if not a.startswith("-")), None)
     if "MUJOCO_GL" not in os.environ and command != "viewer":
         os.environ["MUJOCO_GL"] = "disable"
@@ -136,8 +135,6 @@ def _main(argv: list[str] | None) -> int:
         parser = build_parser()
     except (ImportError, RuntimeError, AttributeError, OSError) as exc:
         # A library failing to load (MuJoCo reads MUJOCO_GL at import) is the set-up's fault.
-        import os
-
         gl = None if _GL_DISABLED_BY_BWS else os.environ.get("MUJOCO_GL")
         hint = (f" MUJOCO_GL={gl!r} is set: valid values are egl, osmesa, glfw, or unset it"
                 f" (see README, offscreen GL)." if gl else "")
@@ -161,8 +158,6 @@ def _main(argv: list[str] | None) -> int:
         print(f"bws {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into a reader that stopped (e.g. `| head`)
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
 

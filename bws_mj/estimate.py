@@ -22,6 +22,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from bws_mj.errors import BwsError
@@ -196,8 +197,6 @@ def check_planned_wall(params: Any, *, plant: str, duration_s: float, control_ra
     """Returns the estimate of a run described by its options (a campaign's point, before it
     runs) and refuses it as :func:`check_output` refuses a run that would take longer than
     ``[limits] max_wall_s``: the same estimate, from the same plan."""
-    from types import SimpleNamespace
-
     n_steps = max(1, round(float(duration_s) * float(control_rate_hz)))
     every = max(1, round(float(control_rate_hz) / float(log_rate_hz)))
     plan = SimpleNamespace(plant=plant, controller="", duration_s=float(duration_s),

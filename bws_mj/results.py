@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -77,8 +78,6 @@ def prepare_fresh_dir(out: Path, *, overwrite: bool = False, option: str = "--ou
                 raise BwsError(f"--overwrite: {option} {str(out)!r} does not hold a bws output "
                                f"(none of {', '.join(OUTPUT_MARKERS)}); not removed; valid: a "
                                "new or empty directory")
-            import shutil
-
             try:
                 shutil.rmtree(out)
             except OSError as exc:

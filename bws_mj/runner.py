@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -267,8 +268,6 @@ def _built(spec: RunSpec, make_controller: Any, make_plant: Any) -> RunSpec:
 @contextlib.contextmanager
 def _epoch(epoch: int | None):
     """Runs the block with this process's outputs as reproducible as ``epoch`` says."""
-    import os
-
     old_env, old_flag = os.environ.get("SOURCE_DATE_EPOCH"), provenance._deterministic
     if epoch is None:
         os.environ.pop("SOURCE_DATE_EPOCH", None)

@@ -8,6 +8,8 @@ the control rate with the reason for it (:func:`resolve_control_rate`).
 from __future__ import annotations
 
 import argparse
+import errno
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -57,8 +59,6 @@ def out_path(text: str) -> Path:
             return path.resolve(strict=True)
         path.parent.resolve()
     except (RuntimeError, OSError) as exc:
-        import errno
-
         loop = isinstance(exc, RuntimeError) or getattr(exc, "errno", None) == errno.ELOOP
         why = "a loop of symbolic links" if loop else "a symbolic link to nothing"
         raise argparse.ArgumentTypeError(
@@ -239,8 +239,6 @@ def add_force_arg(p: argparse.ArgumentParser) -> None:
 def record_design(json_path: Path, entries: RunDesign | dict[str, Any]) -> None:
     """Adds ``entries`` (a :class:`RunDesign`'s metrics, or a dict) to the JSON object in
     ``json_path`` (a run's metrics or a report that a command's library function wrote)."""
-    import json
-
     from bws_mj.results import write_json
 
     extra = entries.metrics() if isinstance(entries, RunDesign) else dict(entries)

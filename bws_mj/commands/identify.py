@@ -14,6 +14,7 @@ like a converged fit is written).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -54,8 +55,6 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import math
-
     from analysis import identify as idf
     from bws_mj.results import study_root
 

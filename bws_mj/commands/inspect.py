@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from datetime import UTC, datetime
 from pathlib import Path
 
 
@@ -41,8 +42,6 @@ def format_info(info) -> str:
     zero = info.log_time_zero_ns
     at = ""
     if zero:
-        from datetime import UTC, datetime
-
         when = datetime.fromtimestamp(zero / 1e9, UTC).isoformat(timespec="milliseconds")
         at = f"; simulated time 0 at log time {zero} ns, {when}"
     lines.append(

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 from bws_mj.commands.common import out_path
 from bws_mj.errors import BwsError
@@ -47,8 +48,6 @@ def _mcap_of(run_arg: Path) -> Path:
 
 def _scale(info) -> str:
     """Returns the 3D scene's colour scale recorded in a file's parameters ("" without)."""
-    from types import SimpleNamespace
-
     from bws_mj.mcap.scene3d import tension_scale_text
 
     values = info.metadata.get("bws.parameters", {})

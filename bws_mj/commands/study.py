@@ -18,7 +18,9 @@ inertia (analysis/rope_study.py). Writes DIR/rope.md and DIR/rope.json.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import sys
 from typing import Any
 
 from bws_mj.commands.common import int_at_least, out_path, positive_float
@@ -128,8 +130,6 @@ def _run_rope(args: argparse.Namespace) -> int:
 def _executor(args: argparse.Namespace, label: str) -> Any:
     """Returns the study's executor as a context manager: ``None`` inside with --serial, else
     the sweep engine's TaskExecutor (--scheduler, or an embedded LocalCluster of --workers)."""
-    import contextlib
-
     if args.serial:
         return contextlib.nullcontext(None)
     from bws_mj.sweep.tasks import TaskExecutor
@@ -184,8 +184,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _controllers(args: argparse.Namespace) -> int:
-    import sys
-
     from analysis.controllers_study import CONTROLLERS, QUICK, Grid, run_study as run_controllers
     from bws_mj.results import study_root
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -201,8 +202,6 @@ def check_summary_crc(path: Path) -> None:
     footer records (summary_crc: CRC-32 of the summary section and the footer up to the
     CRC; 0 means none recorded). The summary holds the schemas, channels and indexes a
     reader trusts: a damaged one would be listed as if whole."""
-    import zlib
-
     size = path.stat().st_size
     with open(path, "rb") as f:
         f.seek(size - len(MCAP_MAGIC) - _FOOTER_BYTES)

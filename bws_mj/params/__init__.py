@@ -22,6 +22,7 @@ import json
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -245,8 +246,6 @@ def _refuse_fixed(cls: type, sname: str, values: Mapping[str, Any], origin: str)
 
 def shipped_gainsets() -> dict[str, Path]:
     """Returns the gain sets shipped in bws_mj/gainsets by name (e.g. "rate_2khz")."""
-    from importlib import resources
-
     folder = resources.files("bws_mj") / "gainsets"
     return {Path(str(f)).stem: Path(str(f)) for f in folder.iterdir() if str(f).endswith(".toml")}
 

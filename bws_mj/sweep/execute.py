@@ -25,6 +25,7 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -33,6 +34,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from bws_mj.errors import BwsError
 from bws_mj.estimate import WALL_S_PER_PERIOD
@@ -148,9 +150,6 @@ def probe_scheduler(address: str, timeout_s: float) -> None:
     within ``timeout_s``, or where what answers does not open with a Dask handshake (the
     first 8 bytes a Dask server sends are the little-endian length of its handshake's
     frames). Other schemes (tls://, ucx://) are left to Dask."""
-    import socket
-    from urllib.parse import urlsplit
-
     text = address if "://" in address else f"tcp://{address}"
     parts = urlsplit(text)
     if parts.scheme != "tcp":

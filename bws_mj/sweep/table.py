@@ -13,6 +13,7 @@ as ``DataFrame.attrs`` for ``pandas.read_parquet``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -142,8 +143,6 @@ def column_unit(name: str) -> str:
     if name in STATUS_COLUMNS:
         return ""
     if "." in name:
-        import dataclasses
-
         section, _, fname = name.partition(".")
         sec = getattr(ParamSet(), section, None)
         for f in dataclasses.fields(sec) if dataclasses.is_dataclass(sec) else ():

@@ -5,6 +5,7 @@ the studies."""
 from __future__ import annotations
 
 import contextlib
+import shutil
 import sys
 import time
 import uuid
@@ -181,8 +182,6 @@ class TaskExecutor:
         self._flight.clear()
 
     def _remove_partials(self) -> None:
-        import shutil
-
         if not self._own:  # a cluster's workers go on: their runs end whole there
             return
         for out in getattr(self, "_cancelled_outs", []):
