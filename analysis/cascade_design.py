@@ -241,6 +241,7 @@ def _main(argv: list[str]) -> int:
     rate = p.design.control_rate_hz
     gains = {k: getattr(p.cascade, k) for k in GAIN_KEYS}
     print(f"{name}: {rate:g} Hz, gains {gains}")
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis import loop_margins as lm
 
     lin = lm.LinearController(*cascade_linear(p, None, rate), 1.0 / rate)

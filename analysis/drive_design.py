@@ -274,6 +274,7 @@ def design_paper(controller: str, n_grid: int = 4) -> Callable[[ParamSet, Design
 def cascade_linear(params: ParamSet, control_rate_hz: float) -> lm.LinearController:
     """Returns the cascade controller of ``params`` (its ``[cascade]``) as a linear map
     (``analysis.cascade_design.cascade_linear``: six states, the reference paths out)."""
+    # Here, not at the top: bws --help imports this module (the analysis, the loop).
     from analysis import cascade_design as cd
 
     Ac, Bc, Cc, Dc = cd.cascade_linear(params, None, control_rate_hz)
@@ -287,6 +288,7 @@ def design_cascade(params: ParamSet, spec: DesignSpec) -> Design:
     The torso sensor's noise is not a design input of the cascade: its z'-filter
     (``cascade_design.torso_filter_s``) is the same with and without it; the prediction
     states what the noise costs."""
+    # Here, not at the top: bws --help imports this module (the analysis, the loop).
     from analysis import cascade_design as cd
 
     gains = cd.design_cascade(params, control_rate_hz=spec.control_rate_hz,
@@ -346,7 +348,9 @@ def simulate_mujoco(design: Design, *, duration_s: float = DEFAULTS.run.duration
     """Returns the design's runs on the MuJoCo plant with every effect (the measurement delay
     where the design has one: the plant holds one period), constant 300 N, partial
     compensation, one row per rope model."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
+
     s = design.spec
     rows = []
     for rope, opts in MUJOCO_ROPES.items():
@@ -369,7 +373,9 @@ def simulate(design: Design, *, duration_s: float = DEFAULTS.run.duration_s, kee
              seed: int = 0) -> dict[str, Any]:
     """Returns the run of the design on the lumped plant with its delay, servo limit and
     the spec's sensor noises (analysis.drive_sim), constant 300 N, partial compensation."""
+    # Here, not at the top: bws --help imports this module (the analysis).
     from analysis.drive_sim import simulate_drive
+
     s = design.spec
     ctrl = make_controller(design.controller, design.params, 1.0 / s.control_rate_hz)
     return simulate_drive(design.params, ctrl, s.control_rate_hz, delay_periods=s.delay_periods,

@@ -64,6 +64,7 @@ def evaluate_mujoco(
 
     Needs :mod:`bws_mj.plants.mujoco`; the physics step is period / MUJOCO_SUBSTEPS.
     """
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     rate = gs.control_rate_hz

@@ -98,6 +98,8 @@ def _load(p: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Returns (the columns, the run's metrics) of the log file p."""
     metrics: dict[str, Any] = {}
     if p.suffix == ".mcap":
+        # Here, not at the top: it loads mcap and the MCAP writer, which importing this
+        # module does not.
         from bws_mj.mcap.reader import read_timeseries
 
         ts = read_timeseries(p)

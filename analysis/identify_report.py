@@ -200,6 +200,7 @@ def _markdown(result: FitResult, log: Log, rep: dict[str, Any], figs: list[str])
 
 
 def _plots(result: FitResult, log: Log, out: Path) -> list[str]:
+    # Here, not at the top: scipy.stats/signal: slow to import, only for this computation.
     from scipy.signal import welch
 
     plt = pyplot()

@@ -34,9 +34,11 @@ SERIES_STYLES: tuple[dict[str, Any], ...] = (
 
 def pyplot() -> Any:
     """Returns ``matplotlib.pyplot`` on the Agg backend (files only, no display needed)."""
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib
 
     matplotlib.use("Agg")
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib.pyplot as plt
 
     return plt
@@ -44,6 +46,7 @@ def pyplot() -> Any:
 
 def save_figure(fig: Any, path: Path, *, dpi: int = 100) -> Path:
     """Writes a matplotlib figure to ``path`` (tight layout), closes it, returns the path."""
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib.pyplot as plt
 
     fig.tight_layout()

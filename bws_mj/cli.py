@@ -62,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     """Runs the ``bws`` command line; returns the exit code (0 ok, 2 bad input, 3 diverged,
     4 disk full, 130 / 143 / 129 stopped by SIGINT / SIGTERM / SIGHUP). Signal handling: bws_mj.interrupts;
     the handlers it installs are put back before it returns (see :func:`console`)."""
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj import interrupts
 
     old = interrupts.install()
@@ -69,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         return _command(argv)
     finally:
         interrupts.uninstall(old)
+        # Here, not at the top: it loads numpy, which `from bws_mj import cli` does not.
         from bws_mj.mcap.provenance import set_deterministic
 
         set_deterministic(False)  # --deterministic holds for one command
@@ -77,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
 def console() -> None:
     """The ``bws`` console script: :func:`main`, whose signal handling stays until the
     interpreter exits (a late signal is ignored, not raised into the exit)."""
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj import interrupts
 
     interrupts.install()
@@ -105,6 +108,7 @@ def _no_gl_in_this_process(args: list[str]) -> None:
 
 
 def _command(argv: list[str] | None) -> int:
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj import interrupts
 
     try:
@@ -124,6 +128,7 @@ def _command(argv: list[str] | None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    # Here, not at the top: it loads numpy, which `from bws_mj import cli` does not.
     from bws_mj.mcap.provenance import source_date_epoch
 
     try:  # before the libraries load: numpy's f2py also reads it and fails with a traceback
@@ -143,9 +148,11 @@ def _main(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     args.argv = ["bws", *(sys.argv[1:] if argv is None else argv)]  # recorded in run.mcap
     if getattr(args, "deterministic", False):
+        # Here, not at the top: it loads numpy, which `from bws_mj import cli` does not.
         from bws_mj.mcap.provenance import set_deterministic
 
         set_deterministic(True)
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj.interrupts import started
 
     started()

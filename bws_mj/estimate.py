@@ -105,6 +105,7 @@ def _substeps(plan: Any, params: Any) -> int:
         return int(plan.substeps)
     if params is None:
         return 1
+    # Here, not at the top: it loads mujoco and numpy, which importing this module does not.
     from bws_mj.plants.mujoco.effects import substeps_for
 
     try:
@@ -122,6 +123,7 @@ def estimate(plan: Any, *, params: Any = None, mcap: bool = True,
     mcap_row = MCAP_BYTES_PER_VALUE * ncol if mcap else 0.0
     if mcap:
         if viz_rate_hz is None:
+            # Here, not at the top: it loads numpy, which importing this module does not.
             from bws_mj.mcap import VIZ_RATE_HZ
 
             viz_rate_hz = VIZ_RATE_HZ

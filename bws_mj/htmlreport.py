@@ -54,6 +54,7 @@ class Block:
 def inline(text: str) -> Any:
     """Returns the Markup of one line of Markdown text: escaped, with inline code, bold
     and links (a link keeps its target: nothing is loaded until it is followed)."""
+    # Here, not at the top: jinja2/markupsafe: only for a report's HTML page.
     from markupsafe import Markup, escape
 
     out = []
@@ -171,6 +172,7 @@ def blocks(markdown: str, folder: Path) -> list[Block]:
 
 def render(markdown: str, folder: Path, *, source: str = "") -> str:
     """Returns the HTML page of a report's Markdown (figures and videos from ``folder``)."""
+    # Here, not at the top: jinja2: only for a report's HTML page.
     import jinja2
 
     env = jinja2.Environment(loader=jinja2.PackageLoader("bws_mj", "templates"),

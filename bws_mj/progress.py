@@ -92,6 +92,7 @@ class Progress:
         self._running: dict[Any, tuple[float, float]] = {}  # key -> (start, weight)
         self._bar = None
         if enabled and is_tty:
+            # Here, not at the top: tqdm: only for a progress bar on a terminal.
             from tqdm import tqdm  # type: ignore[import-untyped]
 
             self._bar = tqdm(total=self.total, desc=label, unit=unit.rstrip("s") or unit,

@@ -104,6 +104,7 @@ def manifest(folder: Path, *, run_id: str, ended: str) -> dict[str, Any]:
     """Returns the manifest of ``folder``'s files (names sorted; the manifest itself left
     out): the run's id, how it ended, when it was written (``created_utc``: fixed under
     --deterministic / SOURCE_DATE_EPOCH), and each file's size [bytes] and sha256."""
+    # Here, not at the top: it loads numpy, which importing this module does not.
     from bws_mj.mcap.provenance import now_utc
 
     files = []
@@ -147,6 +148,7 @@ class _Lock:
         self.fd: int | None = None
 
     def acquire(self) -> None:
+        # Here, not at the top: fcntl: POSIX only.
         import fcntl
 
         for _ in range(20):

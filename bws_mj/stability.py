@@ -453,6 +453,7 @@ def mujoco_state_map(params: ParamSet, controller: ControllerSpec, rate_hz: floa
     periods: one period is the plant's own measure/advance and the controller's step.
     ``controller_params`` builds the controller from other parameters than the plant's
     (e.g. its k_l against a rope of another stiffness)."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     dt = 1.0 / rate_hz

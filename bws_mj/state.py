@@ -48,6 +48,7 @@ def mj_state_spec() -> int:
     """Returns the ``mjtState`` bits a snapshot takes of MuJoCo: mjSTATE_INTEGRATION, the
     full physics (mjSTATE_FULLPHYSICS) and the inputs held (ctrl, applied forces, active
     equalities): everything ``mj_step`` reads that a step does not recompute."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     import mujoco
 
     return int(mujoco.mjtState.mjSTATE_INTEGRATION)
@@ -55,6 +56,7 @@ def mj_state_spec() -> int:
 
 def get_mujoco_state(model: Any, data: Any) -> np.ndarray:
     """Returns MuJoCo's state (:func:`mj_state_spec`) as a new float array."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     import mujoco
 
     spec = mj_state_spec()
@@ -66,6 +68,7 @@ def get_mujoco_state(model: Any, data: Any) -> np.ndarray:
 def set_mujoco_state(model: Any, data: Any, state: np.ndarray) -> None:
     """Sets MuJoCo's state from :func:`get_mujoco_state`'s array and recomputes what MuJoCo
     derives from it (``mj_forward``: tendon lengths, speeds, the measurement's inputs)."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     import mujoco
 
     spec = mj_state_spec()

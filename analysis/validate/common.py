@@ -123,6 +123,7 @@ class EulerLumpedPlant(LumpedPlant):
 
 def mujoco_factory(params: ParamSet, period_s: float, **options: Any) -> Any:
     """Returns the MuJoCo plant with the given effect options."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     return MujocoPlant(params, period_s, **options)

@@ -49,6 +49,7 @@ def _scenario(quick: bool) -> Scenario:
 def _run(params: ParamSet, controller: str, rate_hz: float, opts: dict[str, Any],
          quick: bool, controller_params: ParamSet | None = None) -> dict[str, Any]:
     """Returns stable, max and RMS force error [N] of one closed-loop MuJoCo run."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     plant = MujocoPlant(params, 1.0 / rate_hz, **opts)  # the plant's own parameters

@@ -148,6 +148,7 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
                         f"{', '.join(ROPE_PRESETS)}; sets [rope] preset over --params "
                         "(docs/guide/ropes.md) (default: the preset of --params, table1)")
     try:
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         from bws_mj.commands.effect_flags import add_effect_args
     except ModuleNotFoundError:
         return
@@ -201,6 +202,7 @@ def plant_options_from_args(args: argparse.Namespace) -> dict:
     and has none of them (they would be ignored without a word).
     """
     try:
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         from bws_mj.commands.effect_flags import effect_options, flags_given
     except ModuleNotFoundError:
         return {}
@@ -239,6 +241,7 @@ def add_force_arg(p: argparse.ArgumentParser) -> None:
 def record_design(json_path: Path, entries: RunDesign | dict[str, Any]) -> None:
     """Adds ``entries`` (a :class:`RunDesign`'s metrics, or a dict) to the JSON object in
     ``json_path`` (a run's metrics or a report that a command's library function wrote)."""
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     from bws_mj.results import write_json
 
     extra = entries.metrics() if isinstance(entries, RunDesign) else dict(entries)

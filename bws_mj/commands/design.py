@@ -61,6 +61,7 @@ def _nonneg(what: str):
 def add_parser(sub) -> None:
     p = sub.add_parser("design", help="design gains for a drive's rate and delay, by margins",
                        description=__doc__)
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis.drive_design import DESIGNERS
 
     p.add_argument("--params", type=Path, default=None, metavar="FILE",
@@ -97,6 +98,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis import drive_design as dd, loop_margins as lm
     from analysis.design_report import write
     from bws_mj.results import study_root

@@ -30,6 +30,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     import numpy as np
 
     from bws_mj.mcap import read_timeseries

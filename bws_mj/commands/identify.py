@@ -55,6 +55,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis import identify as idf
     from bws_mj.results import study_root
 
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
                                 f"({args.start:g} s)")
     table = idf.FIT_PARAMS
     if args.plant == "mujoco":
+        # Here, not at the top: it loads mujoco and scipy, which importing this module does not.
         from analysis import identify_mujoco
 
         table = identify_mujoco.MUJOCO_FIT_PARAMS

@@ -79,6 +79,7 @@ def format_info(info) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads numpy, which importing this module does not.
     from bws_mj.mcap import read_info
 
     info = read_info(args.file, recover=args.recover, verify=True)

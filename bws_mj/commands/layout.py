@@ -48,6 +48,7 @@ def _mcap_of(run_arg: Path) -> Path:
 
 def _scale(info) -> str:
     """Returns the 3D scene's colour scale recorded in a file's parameters ("" without)."""
+    # Here, not at the top: bws --help imports this module (the MCAP writer).
     from bws_mj.mcap.scene3d import tension_scale_text
 
     values = info.metadata.get("bws.parameters", {})
@@ -61,6 +62,7 @@ def _scale(info) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the MCAP writer).
     from bws_mj.mcap import layout_text
 
     out: Path = args.out
@@ -73,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     what = "the Foxglove layout"
     text = layout_text()
     if args.run_file is not None:
+        # Here, not at the top: bws --help imports this module (the MCAP writer).
         from bws_mj.mcap import read_info
         from bws_mj.mcap.layout import file_fields, fit_layout, layout_json
 

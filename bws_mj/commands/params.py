@@ -33,6 +33,7 @@ def _table_value(v: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads numpy, which importing this module does not.
     from bws_mj.params import ParamSet, load_params
 
     params = load_params(args.params)

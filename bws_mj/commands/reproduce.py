@@ -35,8 +35,10 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.reproduce import reproduce
     from bws_mj.results import study_root
+
     params = load_params(args.params)
     # Section 7 runs both of the paper's controllers on these gains.
     design = design_for_run(params, CONTROLLERS, name=params_label(args.params),

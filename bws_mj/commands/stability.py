@@ -56,7 +56,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.stability_report import build, summary_lines
+
     if args.lyapunov_duration < 0:
         raise ScenarioError(f"--lyapunov-duration must be >= 0 s, got {args.lyapunov_duration}")
     if args.params is not None and args.gainset is not None:  # one would be dropped
@@ -69,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     controller = args.controller
     spec = None
     if args.gainset is not None:
+        # Here, not at the top: bws --help imports this module (the analysis).
         from analysis.gain_design import load_gainset
 
         gs = load_gainset(args.gainset)
@@ -83,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         params, (controller, "adaptive") if args.adaptive_safety else (controller,), name=name,
         control_rate_hz=args.control_rate, force=args.force, check_stable=False,
     )
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     from bws_mj.results import study_root
 
     # no older report stays; a second process writing the same --out is refused
@@ -92,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
                     adaptive_safety=args.adaptive_safety, mujoco=args.mujoco,
                     plots=not args.no_plots, design=design.metrics())
     if args.json:
+        # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
         from bws_mj.results import _clean
 
         print(json.dumps(_clean(rep), indent=2))

@@ -95,6 +95,7 @@ def add_parser(sub) -> None:
 
 
 def _run_rope(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.rope_study import DEFAULT_GAINSETS, run_study
     from bws_mj.results import study_root
 
@@ -132,6 +133,7 @@ def _executor(args: argparse.Namespace, label: str) -> Any:
     the sweep engine's TaskExecutor (--scheduler, or an embedded LocalCluster of --workers)."""
     if args.serial:
         return contextlib.nullcontext(None)
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.sweep.tasks import TaskExecutor
 
     return TaskExecutor(scheduler=args.scheduler, workers=args.workers, label=label)
@@ -153,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
     _refuse_ignored(args)
     if args.study == "rope":
         return _run_rope(args)
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     from bws_mj.results import study_root
 
     if args.study == "controllers":
@@ -165,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
     if args.long and args.long_duration < 125.0:
         raise ScenarioError(f"--long-duration must be >= 125 s (a first and a last minute after "
                             f"5 s of settling), got {args.long_duration:g}")
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.adaptation_study import run_study
 
     def progress(row):
@@ -184,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _controllers(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis.controllers_study import CONTROLLERS, QUICK, Grid, run_study as run_controllers
     from bws_mj.results import study_root
 

@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
                             "`bws sweep SPEC.toml --out DIR` or `bws sweep report DIR`")
     if args.out is None:
         raise ScenarioError("`bws sweep SPEC.toml` needs --out DIR (the campaign directory)")
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.results import study_root
     from bws_mj.sweep.execute import run_campaign
     from bws_mj.sweep.point import check_metric
@@ -91,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         print("bws sweep: interrupted; the table holds every finished point; run the same "
               "command again to resume", file=sys.stderr)
         return 130
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.sweep.table import load_table
 
     table = load_table(args.out)
@@ -115,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _report(out, metric) -> int:
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.sweep.report import write_report
 
     written = write_report(out, metric=metric)

@@ -68,8 +68,10 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.validate import run_validation
     from bws_mj.results import study_root
+
     params = load_params(args.params)
     # The closed-loop study runs both of the paper's controllers on these gains.
     overridden = check_design(params, CONTROLLERS, name=params_label(args.params), force=args.force)
@@ -79,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         if args.serial:
             executor = contextlib.nullcontext(None)
         else:
+            # Here, not at the top: it loads mujoco, which importing this module does not.
             from bws_mj.sweep.tasks import TaskExecutor
 
             executor = TaskExecutor(scheduler=args.scheduler, workers=args.workers,

@@ -55,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
             "WAYLAND_DISPLAY is unset). Use `bws render --plant mujoco ... --out FILE.mp4` "
             "to render the run offscreen instead"
         )
+    # Here, not at the top: it loads mujoco, scipy and dm_control, which importing this module
+    # does not.
     from bws_mj import suite
+
     if args.controller != "none" and args.controller not in names():
         raise ScenarioError(
             f"unknown controller {args.controller!r}; valid: none, {', '.join(names())}")
@@ -67,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     env = load()  # bad parameters fail here, before a window opens
     policy = None if args.controller == "none" else suite.controller_policy(env, args.controller)
     try:
+        # Here, not at the top: dm_control's viewer: needs a display, only for bws viewer.
         from dm_control import viewer
     except Exception as exc:  # noqa: BLE001 - a GL library failing to load is the set-up's fault
         raise BackendError(f"the dm_control viewer cannot start ({exc}); use `bws render` "

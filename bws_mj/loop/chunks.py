@@ -74,6 +74,7 @@ class Progress:
         self.timer = TimeLeft(f.n_steps)
         self.bar: Any = None
         if show:
+            # Here, not at the top: tqdm: only for a progress bar on a terminal.
             from tqdm import tqdm
 
             self.bar = tqdm(total=round(duration_s, 3), unit="sim s", file=sys.stderr,

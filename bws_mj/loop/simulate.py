@@ -117,6 +117,7 @@ def default_rate_hz(params: ParamSet, controller: str) -> float:
     the parameters state none, the project's stable default for the gains (bws_mj.stability)."""
     if params.design.control_rate_hz > 0.0:
         return params.design.control_rate_hz
+    # Here, not at the top: importing bws_mj.stability loads this module (an import cycle).
     from bws_mj.stability import default_control_rate_hz
 
     return default_control_rate_hz(params, controller)
@@ -130,6 +131,7 @@ def _driver(plant: Any, ctrl: Controller) -> Callable[..., int]:
         return lambda *a: run_python_chunk(plant, ctrl, *a)
     if isinstance(pk, StepKernels):
         return lambda *a: run_compiled_chunk(pk, ctrl, *a)
+    # Here, not at the top: importing bws_mj.loop.mujoco_driver loads this module (an import cycle).
     from bws_mj.loop.mujoco_driver import run_mujoco_chunk
 
     return lambda *a: run_mujoco_chunk(pk, ctrl, *a)

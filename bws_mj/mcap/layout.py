@@ -198,6 +198,7 @@ def fit_layout(fields: Mapping[str, set[str]], *, scale: str = "") -> dict[str, 
 def file_fields(path: str | Path) -> dict[str, set[str]]:
     """Returns {topic: fields its schema declares} of the channels of an MCAP file that hold
     messages (a truncated file: what its complete chunks hold)."""
+    # Here, not at the top: importing bws_mj.mcap.reader loads this module (an import cycle).
     from mcap.reader import make_reader
 
     from bws_mj.mcap.reader import read_info
@@ -210,6 +211,7 @@ def file_fields(path: str | Path) -> dict[str, set[str]]:
         schemas: Mapping[int, Any] = summary.schemas if summary is not None else {}
         channels = list(summary.channels.values()) if summary is not None else []
     else:  # what the complete chunks hold
+        # Here, not at the top: importing bws_mj.mcap.reader loads this module (an import cycle).
         from bws_mj.mcap.reader import _scan
 
         sc = _scan(Path(path))

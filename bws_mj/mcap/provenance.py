@@ -157,6 +157,7 @@ def reproducible_data(obj: Any) -> Any:
 def mcap_library() -> str:
     """Returns the identifier of the mcap library that writes the file."""
     try:
+        # Here, not at the top: the mcap library may be missing (the name falls back).
         from mcap.writer import LIBRARY_IDENTIFIER
 
         return str(LIBRARY_IDENTIFIER)

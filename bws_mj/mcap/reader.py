@@ -145,6 +145,7 @@ def _scan(path: Path, *, messages: Any = None) -> _Scan:
     ``messages(channel, message)`` is called for each message of each complete chunk
     (CRC-checked), in file order.
     """
+    # Here, not at the top: mcap's reader is only for reading a file.
     from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader, breakup_chunk
 
@@ -290,6 +291,7 @@ def read_info(
         if not recover:
             raise _truncated_error(path, sc)
         return _info_from_scan(path, size, sc, complete=False)
+    # Here, not at the top: mcap's reader is only for reading a file.
     from mcap.reader import SeekingReader
 
     try:
@@ -340,6 +342,7 @@ def iter_messages(
     _size, complete = _check_file(path)
     wanted = None if topics is None else set(topics)
     if complete:
+        # Here, not at the top: mcap's reader is only for reading a file.
         from mcap.reader import SeekingReader
 
         try:

@@ -77,6 +77,8 @@ class DeviceScene:
     """
 
     def __init__(self, params: Any, *, effects: Mapping[str, Any] | None = None):
+        # Here, not at the top: it loads mujoco, numba, scipy and numpy, which importing
+        # this module does not.
         import mujoco
 
         from bws_mj.plants.mujoco import plant as mujoco_plant
@@ -105,7 +107,9 @@ class DeviceScene:
             for t in range(m.ntendon)
         ]
         self.rope_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, ROPE_TENDON)
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         from bws_mj.plants.mujoco.model import ROPE_SPANS
+
         names = {name: t for t, name in self.tendons}
         #: The sectioned rope's section tendons, drum to harness (empty: one rope tendon).
         self.section_ids = [names[n] for n in ROPE_SPANS if n in names]

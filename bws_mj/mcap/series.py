@@ -31,6 +31,7 @@ def _is_adaptive(controller: Any) -> bool:
     flag = getattr(controller, "adaptive", None)
     if flag is not None:
         return bool(flag)
+    # Here, not at the top: it loads numba, scipy and numpy, which importing this module does not.
     from controllers import controller_class
 
     try:

@@ -186,6 +186,7 @@ class RunLogger(McapStream):
         self._register(TOPIC_METRICS, METRICS_SCHEMA)
         self._events_cid = self._register(TOPIC_EVENTS, LOG_SCHEMA)
         self._running_cid = self._register(TOPIC_RUNNING, RUNNING_METRICS_SCHEMA)
+        # Here, not at the top: importing bws_mj.mcap.events loads this module (an import cycle).
         from bws_mj.mcap.events import RunEvents
 
         if all(hasattr(self.params, k) for k in ("safety", "multibody", "review")):

@@ -40,6 +40,7 @@ WARNING_RGB = (200, 20, 20)
 
 
 def _font(size: int) -> Any:
+    # Here, not at the top: Pillow: only for the overlay of a rendered video.
     from PIL import ImageFont
 
     try:
@@ -104,6 +105,7 @@ class Overlay:
 
     def draw(self, frame: np.ndarray, row: int, *, last: bool = False) -> None:
         """Draws the overlay for log row ``row`` onto ``frame`` (H, W, 3) uint8, in place."""
+        # Here, not at the top: Pillow: only for the overlay of a rendered video.
         from PIL import Image, ImageDraw
 
         t, f, fr, u = self.t[row], self.f[row], self.fr[row], self.u[row]
@@ -161,6 +163,7 @@ class Overlay:
             patch[...] = np.asarray(im)
 
     def _plot(self, frame: np.ndarray, row: int) -> None:
+        # Here, not at the top: Pillow: only for the overlay of a rendered video.
         from PIL import Image, ImageDraw
 
         x0, y0, pw, ph = self.px0, self.py0, self.pw, self.ph

@@ -267,6 +267,7 @@ def render_scenario(
     logged at least once per frame (the description's log rate is raised to the frame rate
     where it is lower).
     """
+    # Here, not at the top: bws --help imports this module (the run records).
     from bws_mj.rundir import check_out
     from bws_mj.runner import run_and_save  # the records floor's runner imports this package
 

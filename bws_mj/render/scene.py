@@ -38,6 +38,7 @@ class Scene:
 
     def camera_names(self) -> list[str]:
         """Returns the names of the model's cameras (unnamed ones as their index)."""
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         import mujoco
 
         names = []
@@ -51,6 +52,7 @@ class Scene:
 
         Translation [m], rotation as a unit quaternion {x, y, z, w} (MuJoCo stores w first).
         """
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         import mujoco
 
         out = []
@@ -82,6 +84,7 @@ def load_scene(params: ParamSet, *, effects: dict[str, Any] | None = None) -> Sc
     ``effects``: the MuJoCo plant's options (``--compliant-patient`` etc.); those that are
     not model options of the scene (seed, substeps) are left out.
     """
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     import mujoco
 
     from bws_mj.plants.mujoco import plant as mujoco_plant

@@ -52,6 +52,7 @@ class Mp4Writer:
         preset: str = DEFAULT_PRESET,
         keyframe_interval_s: float = KEYFRAME_INTERVAL_S,
     ) -> None:
+        # Here, not at the top: PyAV: optional, only for encoding a video.
         import av
 
         self.path = Path(path)
@@ -69,6 +70,7 @@ class Mp4Writer:
 
     def write(self, rgb: np.ndarray) -> list[EncodedFrame]:
         """Encodes one frame; returns the frames the encoder has completed so far."""
+        # Here, not at the top: PyAV: optional, only for encoding a video.
         import av
 
         frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")

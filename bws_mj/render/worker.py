@@ -99,11 +99,13 @@ def _setup(cfg: dict, reply: Any) -> tuple[Any, Any, str] | None:
     replying the failure (a backend's, or the scene's)."""
     width, height = int(cfg["width"]), int(cfg["height"])
     try:  # mujoco imports the backend's GL bindings now: a missing library fails here
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         import mujoco
     except Exception as exc:  # noqa: BLE001 - any failure here is the backend's
         reply({"ok": False, "kind": "backend", "error": f"{type(exc).__name__}: {exc}"})
         return None
     try:
+        # Here, not at the top: importing bws_mj.render.scene loads this module (an import cycle).
         from bws_mj.render.scene import load_scene
 
         scene = load_scene(ParamSet().replace(cfg["params"]), effects=cfg.get("effects") or {})
@@ -120,6 +122,7 @@ def _setup(cfg: dict, reply: Any) -> tuple[Any, Any, str] | None:
         renderer = mujoco.Renderer(model, height=height, width=width)
         gl_renderer = ""
         try:
+            # Here, not at the top: PyOpenGL: only with a GL context.
             from OpenGL import GL
 
             gl_renderer = (GL.glGetString(GL.GL_RENDERER) or b"").decode(errors="replace")
@@ -133,6 +136,7 @@ def _setup(cfg: dict, reply: Any) -> tuple[Any, Any, str] | None:
 
 def _camera(cfg: dict, model: Any) -> object:
     """Returns the camera to draw: the scene's first for None, the free one, or by name."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     import mujoco
 
     cam_name = cfg.get("camera")
@@ -148,6 +152,7 @@ def _camera(cfg: dict, model: Any) -> object:
 def _serve(cfg: dict, scene: Any, renderer: Any, stdin: Any, proto: Any, reply: Any,
            backend: str, gl_renderer: str, handshaken: list[bool]) -> None:
     """Draws one frame up front (the handshake), then a frame per request until the end."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     import mujoco
     import numpy as np
 

@@ -51,6 +51,7 @@ class Axis:
         if self.kind == "loguniform":
             lo, hi = math.log(self.law["low"]), math.log(self.law["high"])
             return np.exp(lo + u * (hi - lo))
+        # Here, not at the top: scipy.stats/signal: slow to import, only for this computation.
         from scipy.stats import norm
 
         x = norm.ppf(np.clip(u, 1e-12, 1 - 1e-12), loc=self.law["mean"], scale=self.law["std"])

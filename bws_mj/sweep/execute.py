@@ -200,6 +200,7 @@ def probe_scheduler(address: str, timeout_s: float) -> None:
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """Returns a connected :class:`distributed.Client`: to ``scheduler``, or to an embedded
     LocalCluster of ``workers`` processes (default: one per core)."""
+    # Here, not at the top: Dask: optional, slow to import, only for a cluster.
     import dask
     from distributed import Client, LocalCluster
 
@@ -329,6 +330,7 @@ def _run_campaign(campaign: Campaign, out: Path, *, workers: int | None, keep: s
 
 def _run_on_dask(client: Any, todo: list[Point], out: Path, kw: dict[str, Any], stop: _Stop,
                  record: Any, summary: SweepSummary, bar: Any = None) -> None:
+    # Here, not at the top: Dask: optional, slow to import, only for a cluster.
     from distributed import as_completed
 
     n_workers = len(client.scheduler_info().get("workers", {}))

@@ -92,9 +92,11 @@ class _Figures:
 
 def write_report(out: Path, *, metric: str | None = None) -> list[Path]:
     """Writes the campaign's plots and summary.md under DIR/report/; returns the files."""
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib
 
     matplotlib.use("Agg")
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib.pyplot as plt
 
     out = Path(out)
@@ -283,6 +285,7 @@ def _spearman_rows(camp: _Campaign, groups: list[str], cell_key: list[str]
                    ) -> list[tuple[str, str, float, int]]:
     """Returns (cell, axis, Spearman's rho, stable points) per cell and random axis, by
     cell and then the largest |rho| first."""
+    # Here, not at the top: scipy.stats/signal: slow to import, only for this computation.
     from scipy.stats import spearmanr
 
     y, n = camp.y, camp.n

@@ -313,6 +313,7 @@ def _unit_draws(d: int, n: int, *, seed: int, sampler: str) -> np.ndarray:
         return np.zeros((n, 0))
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0,)))
     if sampler == "lhs":
+        # Here, not at the top: scipy.stats/signal: slow to import, only for this computation.
         from scipy.stats import qmc
 
         return qmc.LatinHypercube(d=d, rng=rng).random(n)

@@ -176,6 +176,7 @@ def table_metadata(out: Path, columns: list[str]) -> dict[str, Any]:
 def _with_metadata(table: Any, meta: dict[str, Any]) -> Any:
     """Returns the table with ``meta`` in its schema: as JSON under b"bws", each field's unit
     under b"unit", and as the DataFrame's ``attrs`` for pandas (its b"pandas" metadata)."""
+    # Here, not at the top: pyarrow: optional, slow to import, only for Parquet/Arrow files.
     import pyarrow as pa
 
     units = meta["units"]
@@ -197,6 +198,7 @@ def write_tables(out: Path, axis_columns: list[str] | None = None) -> int:
     Columns: the status columns, the axis values, then the metrics in the order first seen.
     Each is written to a temporary file and renamed, so a reader never sees half a table.
     """
+    # Here, not at the top: pyarrow: optional, slow to import, only for Parquet/Arrow files.
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -224,6 +226,7 @@ def write_tables(out: Path, axis_columns: list[str] | None = None) -> int:
 
 def load_table(out: Path) -> Any:
     """Returns DIR/results.parquet as a pyarrow Table."""
+    # Here, not at the top: pyarrow: optional, slow to import, only for Parquet/Arrow files.
     import pyarrow.parquet as pq
 
     path = Path(out) / PARQUET

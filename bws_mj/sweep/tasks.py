@@ -73,6 +73,7 @@ class TaskExecutor:
                 self._client = self._stack.enter_context(
                     dask_client(self._scheduler, self._workers))
             self.workers = max(1, len(self._client.scheduler_info().get("workers", {})))
+            # Here, not at the top: Dask: optional, slow to import, only for a cluster.
             from distributed import as_completed
 
             self._done = as_completed([], loop=self._client.loop)
