@@ -35,7 +35,12 @@ import numpy as np
 
 from analysis import loop_margins as lm
 from bws_mj.errors import ParameterError
+from bws_mj.loop import simulate as run_loop
 from bws_mj.params import DEFAULTS, ParamSet
+from bws_mj.runspec import RunSpec
+from bws_mj.scenarios import Scenario
+from controllers import make_controller
+from controllers.lqg import LqgController
 
 
 @dataclass(frozen=True)
@@ -182,8 +187,6 @@ def lqg_sections(params: ParamSet, spec: DesignSpec, r: float, qi: float,
 
 def lqg_linear(params: ParamSet, control_rate_hz: float) -> lm.LinearController:
     """Returns the lqg controller of ``params`` as a linear map, from its kernel."""
-    from controllers.lqg import LqgController
-
     c = LqgController(params, 1.0 / control_rate_hz, torque_limit_nm=0.0)
     return lm.linearise(c, c.dynamic_slots())
 
@@ -271,6 +274,7 @@ def design_paper(controller: str, n_grid: int = 4) -> Callable[[ParamSet, Design
 def cascade_linear(params: ParamSet, control_rate_hz: float) -> lm.LinearController:
     """Returns the cascade controller of ``params`` (its ``[cascade]``) as a linear map
     (``analysis.cascade_design.cascade_linear``: six states, the reference paths out)."""
+    # Here, not at the top: bws --help imports this module (the analysis, the loop).
     from analysis import cascade_design as cd
 
     Ac, Bc, Cc, Dc = cd.cascade_linear(params, None, control_rate_hz)
@@ -284,6 +288,7 @@ def design_cascade(params: ParamSet, spec: DesignSpec) -> Design:
     The torso sensor's noise is not a design input of the cascade: its z'-filter
     (``cascade_design.torso_filter_s``) is the same with and without it; the prediction
     states what the noise costs."""
+    # Here, not at the top: bws --help imports this module (the analysis, the loop).
     from analysis import cascade_design as cd
 
     gains = cd.design_cascade(params, control_rate_hz=spec.control_rate_hz,
@@ -343,11 +348,8 @@ def simulate_mujoco(design: Design, *, duration_s: float = DEFAULTS.run.duration
     """Returns the design's runs on the MuJoCo plant with every effect (the measurement delay
     where the design has one: the plant holds one period), constant 300 N, partial
     compensation, one row per rope model."""
-    from bws_mj.loop import simulate as run_loop
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
-    from bws_mj.runspec import RunSpec
-    from bws_mj.scenarios import Scenario
-    from controllers import make_controller
 
     s = design.spec
     rows = []
@@ -371,8 +373,8 @@ def simulate(design: Design, *, duration_s: float = DEFAULTS.run.duration_s, kee
              seed: int = 0) -> dict[str, Any]:
     """Returns the run of the design on the lumped plant with its delay, servo limit and
     the spec's sensor noises (analysis.drive_sim), constant 300 N, partial compensation."""
+    # Here, not at the top: bws --help imports this module (the analysis).
     from analysis.drive_sim import simulate_drive
-    from controllers import make_controller
 
     s = design.spec
     ctrl = make_controller(design.controller, design.params, 1.0 / s.control_rate_hz)

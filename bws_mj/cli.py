@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import NoReturn
 
@@ -61,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     """Runs the ``bws`` command line; returns the exit code (0 ok, 2 bad input, 3 diverged,
     4 disk full, 130 / 143 / 129 stopped by SIGINT / SIGTERM / SIGHUP). Signal handling: bws_mj.interrupts;
     the handlers it installs are put back before it returns (see :func:`console`)."""
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj import interrupts
 
     old = interrupts.install()
@@ -68,6 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         return _command(argv)
     finally:
         interrupts.uninstall(old)
+        # Here, not at the top: it loads numpy, which `from bws_mj import cli` does not.
         from bws_mj.mcap.provenance import set_deterministic
 
         set_deterministic(False)  # --deterministic holds for one command
@@ -76,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
 def console() -> None:
     """The ``bws`` console script: :func:`main`, whose signal handling stays until the
     interpreter exits (a late signal is ignored, not raised into the exit)."""
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj import interrupts
 
     interrupts.install()
@@ -97,8 +101,6 @@ def _no_gl_in_this_process(args: list[str]) -> None:
     printed a traceback (BrokenPipeError) onto bws's stderr when a signal ended bws's start-up
     beside it."""
     global _GL_DISABLED_BY_BWS
-    import os
-
     command = next((a for a in args if not a.startswith("-")), None)
     if "MUJOCO_GL" not in os.environ and command != "viewer":
         os.environ["MUJOCO_GL"] = "disable"
@@ -106,6 +108,7 @@ def _no_gl_in_this_process(args: list[str]) -> None:
 
 
 def _command(argv: list[str] | None) -> int:
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj import interrupts
 
     try:
@@ -125,6 +128,7 @@ def _command(argv: list[str] | None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
+    # Here, not at the top: it loads numpy, which `from bws_mj import cli` does not.
     from bws_mj.mcap.provenance import source_date_epoch
 
     try:  # before the libraries load: numpy's f2py also reads it and fails with a traceback
@@ -136,8 +140,6 @@ def _main(argv: list[str] | None) -> int:
         parser = build_parser()
     except (ImportError, RuntimeError, AttributeError, OSError) as exc:
         # A library failing to load (MuJoCo reads MUJOCO_GL at import) is the set-up's fault.
-        import os
-
         gl = None if _GL_DISABLED_BY_BWS else os.environ.get("MUJOCO_GL")
         hint = (f" MUJOCO_GL={gl!r} is set: valid values are egl, osmesa, glfw, or unset it"
                 f" (see README, offscreen GL)." if gl else "")
@@ -146,9 +148,11 @@ def _main(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     args.argv = ["bws", *(sys.argv[1:] if argv is None else argv)]  # recorded in run.mcap
     if getattr(args, "deterministic", False):
+        # Here, not at the top: it loads numpy, which `from bws_mj import cli` does not.
         from bws_mj.mcap.provenance import set_deterministic
 
         set_deterministic(True)
+    # Here, not at the top: `from bws_mj import cli` loads only what the parser needs.
     from bws_mj.interrupts import started
 
     started()
@@ -161,8 +165,6 @@ def _main(argv: list[str] | None) -> int:
         print(f"bws {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # output piped into a reader that stopped (e.g. `| head`)
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
 

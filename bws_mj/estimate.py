@@ -22,9 +22,11 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 from bws_mj.errors import BwsError
+from bws_mj.signals import LOG_COLUMNS
 
 #: timeseries.csv: bytes per logged value ("%.10g" and a comma; 12.8-13.2 measured).
 CSV_BYTES_PER_VALUE = 13.0
@@ -106,6 +108,7 @@ def _substeps(plan: Any, params: Any) -> int:
         return int(plan.substeps)
     if params is None:
         return 1
+    # Here, not at the top: it loads mujoco and numpy, which importing this module does not.
     from bws_mj.plants.mujoco.effects import substeps_for
 
     try:
@@ -123,6 +126,7 @@ def estimate(plan: Any, *, params: Any = None, mcap: bool = True,
     mcap_row = MCAP_BYTES_PER_VALUE * ncol if mcap else 0.0
     if mcap:
         if viz_rate_hz is None:
+            # Here, not at the top: it loads numpy, which importing this module does not.
             from bws_mj.mcap import VIZ_RATE_HZ
 
             viz_rate_hz = VIZ_RATE_HZ
@@ -198,10 +202,6 @@ def check_planned_wall(params: Any, *, plant: str, duration_s: float, control_ra
     """Returns the estimate of a run described by its options (a campaign's point, before it
     runs) and refuses it as :func:`check_output` refuses a run that would take longer than
     ``[limits] max_wall_s``: the same estimate, from the same plan."""
-    from types import SimpleNamespace
-
-    from bws_mj.signals import LOG_COLUMNS
-
     n_steps = max(1, round(float(duration_s) * float(control_rate_hz)))
     every = max(1, round(float(control_rate_hz) / float(log_rate_hz)))
     plan = SimpleNamespace(plant=plant, controller="", duration_s=float(duration_s),

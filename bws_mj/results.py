@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ import numpy as np
 from bws_mj.errors import BwsError
 from bws_mj.loop import RunResult
 from bws_mj.mcap.provenance import reproducible
-from bws_mj.rundir import OUTPUT_MARKERS
+from bws_mj.rundir import OUTPUT_MARKERS, _Lock
 from bws_mj.runspec import RunSpecError
 
 
@@ -77,8 +78,6 @@ def prepare_fresh_dir(out: Path, *, overwrite: bool = False, option: str = "--ou
                 raise BwsError(f"--overwrite: {option} {str(out)!r} does not hold a bws output "
                                f"(none of {', '.join(OUTPUT_MARKERS)}); not removed; valid: a "
                                "new or empty directory")
-            import shutil
-
             try:
                 shutil.rmtree(out)
             except OSError as exc:
@@ -162,8 +161,6 @@ def study_root(out: Path, *, overwrite: bool = False, fresh: bool = True, option
     :func:`prepare_fresh_dir` does (refused unless ``overwrite`` where it holds an older
     output); a sweep resumes its own campaign and passes ``fresh=False``.
     """
-    from bws_mj.rundir import _Lock
-
     out = Path(out)
     if not out.name or out.name in (".", ".."):
         raise BwsError(f"{option} {str(out)!r} does not name a directory")

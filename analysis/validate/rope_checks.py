@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import Any
 
+from analysis.gain_design import load_gainset, paper_structure_gainset_names
 from analysis.report import table, verdict_cell
 from bws_mj import stability as st
 from bws_mj.loop import simulate
@@ -48,6 +49,7 @@ def _scenario(quick: bool) -> Scenario:
 def _run(params: ParamSet, controller: str, rate_hz: float, opts: dict[str, Any],
          quick: bool, controller_params: ParamSet | None = None) -> dict[str, Any]:
     """Returns stable, max and RMS force error [N] of one closed-loop MuJoCo run."""
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.plants.mujoco.plant import MujocoPlant
 
     plant = MujocoPlant(params, 1.0 / rate_hz, **opts)  # the plant's own parameters
@@ -68,8 +70,6 @@ def gainset_rope_check(*, quick: bool = False, names: list[str] | None = None) -
     """Returns, per shipped gain set (``quick``: QUICK_SETS) and rope model, the MuJoCo
     sampled loop's spectral radius and a closed-loop run's force error (the set's design
     controller at its design rate)."""
-    from analysis.gain_design import load_gainset, paper_structure_gainset_names
-
     rows = []
     for name in names or (list(QUICK_SETS) if quick else paper_structure_gainset_names()):
         gs = load_gainset(name)
@@ -163,8 +163,6 @@ def stiffness_mismatch(*, quick: bool = False) -> list[dict[str, Any]]:
     for controller, gains in MISMATCH_SETS:
         g = load_params(gains)
         rate = g.design.control_rate_hz
-        from analysis.gain_design import load_gainset
-
         gs = load_gainset(gains)
         spec: st.ControllerSpec = gs.controller_spec() if controller == gs.controller else controller
         for f in (QUICK_MISMATCH_FACTORS if quick else MISMATCH_FACTORS):

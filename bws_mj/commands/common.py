@@ -8,12 +8,14 @@ the control rate with the reason for it (:func:`resolve_control_rate`).
 from __future__ import annotations
 
 import argparse
+import errno
+import json
 import math
 from pathlib import Path
 from typing import Any
 
 from bws_mj.errors import ScenarioError
-from bws_mj.params import DEFAULTS, ParamSet
+from bws_mj.params import ADAPTATION_LAWS, DEFAULTS, ROPE_PRESETS, ParamSet
 from bws_mj.rundesign import (  # noqa: F401 - the design checks, as the commands import them
     RATE_COMPUTED,
     RATE_FROM_DESIGN,
@@ -57,8 +59,6 @@ def out_path(text: str) -> Path:
             return path.resolve(strict=True)
         path.parent.resolve()
     except (RuntimeError, OSError) as exc:
-        import errno
-
         loop = isinstance(exc, RuntimeError) or getattr(exc, "errno", None) == errno.ELOOP
         why = "a loop of symbolic links" if loop else "a symbolic link to nothing"
         raise argparse.ArgumentTypeError(
@@ -119,8 +119,6 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
                         "integral), lqg (discrete LQR with a Kalman filter) and cascade (PI force "
                         "loop around a motor-velocity loop, notch at the device's mode), the last "
                         "two for a drive with delay (bws design) (default %(default)s)")
-    from bws_mj.params import ADAPTATION_LAWS
-
     p.add_argument("--adaptation", choices=ADAPTATION_LAWS, default=None,
                    help="adaptation law of the adaptive controllers: paper (A11) or a robust one "
                         "(docs/robust_adaptation.md); its constants come from [adaptation] of "
@@ -145,13 +143,12 @@ def add_scenario_args(p: argparse.ArgumentParser, *, default_plant: str = "lumpe
     p.add_argument("--seed", type=nonnegative_int, default=0, metavar="N",
                    help="seed of every random effect (sensor noise) (default %(default)s)")
     add_force_arg(p)
-    from bws_mj.params import ROPE_PRESETS
-
     p.add_argument("--rope-preset", choices=ROPE_PRESETS, default=None, metavar="NAME",
                    help="the sectioned rope's make (with --plant mujoco --rope sectioned): "
                         f"{', '.join(ROPE_PRESETS)}; sets [rope] preset over --params "
                         "(docs/guide/ropes.md) (default: the preset of --params, table1)")
     try:
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         from bws_mj.commands.effect_flags import add_effect_args
     except ModuleNotFoundError:
         return
@@ -205,6 +202,7 @@ def plant_options_from_args(args: argparse.Namespace) -> dict:
     and has none of them (they would be ignored without a word).
     """
     try:
+        # Here, not at the top: it loads mujoco, which importing this module does not.
         from bws_mj.commands.effect_flags import effect_options, flags_given
     except ModuleNotFoundError:
         return {}
@@ -243,8 +241,7 @@ def add_force_arg(p: argparse.ArgumentParser) -> None:
 def record_design(json_path: Path, entries: RunDesign | dict[str, Any]) -> None:
     """Adds ``entries`` (a :class:`RunDesign`'s metrics, or a dict) to the JSON object in
     ``json_path`` (a run's metrics or a report that a command's library function wrote)."""
-    import json
-
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     from bws_mj.results import write_json
 
     extra = entries.metrics() if isinstance(entries, RunDesign) else dict(entries)

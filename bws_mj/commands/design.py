@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.params import load_params
 
 #: The highest control rate accepted [Hz].
 MAX_RATE_HZ = 1.0e6
@@ -60,6 +61,7 @@ def _nonneg(what: str):
 def add_parser(sub) -> None:
     p = sub.add_parser("design", help="design gains for a drive's rate and delay, by margins",
                        description=__doc__)
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis.drive_design import DESIGNERS
 
     p.add_argument("--params", type=Path, default=None, metavar="FILE",
@@ -96,9 +98,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis import drive_design as dd, loop_margins as lm
     from analysis.design_report import write
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
 
     t0 = time.perf_counter()

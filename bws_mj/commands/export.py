@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.errors import BwsError
 
 
 def add_parser(sub) -> None:
@@ -29,9 +30,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     import numpy as np
 
-    from bws_mj.errors import BwsError
     from bws_mj.mcap import read_timeseries
     from bws_mj.results import prepare_out_dir, write_json
 

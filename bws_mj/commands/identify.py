@@ -14,10 +14,12 @@ like a converged fit is written).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
 from bws_mj.commands.common import out_path
+from bws_mj.params import load_params
 
 
 def add_parser(sub) -> None:
@@ -53,10 +55,8 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import math
-
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis import identify as idf
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
 
     for opt, v in (("--start", args.start), ("--end", args.end)):
@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
                                 f"({args.start:g} s)")
     table = idf.FIT_PARAMS
     if args.plant == "mujoco":
+        # Here, not at the top: it loads mujoco and scipy, which importing this module does not.
         from analysis import identify_mujoco
 
         table = identify_mujoco.MUJOCO_FIT_PARAMS

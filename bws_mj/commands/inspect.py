@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from datetime import UTC, datetime
 from pathlib import Path
 
 
@@ -41,8 +42,6 @@ def format_info(info) -> str:
     zero = info.log_time_zero_ns
     at = ""
     if zero:
-        from datetime import UTC, datetime
-
         when = datetime.fromtimestamp(zero / 1e9, UTC).isoformat(timespec="milliseconds")
         at = f"; simulated time 0 at log time {zero} ns, {when}"
     lines.append(
@@ -80,6 +79,7 @@ def format_info(info) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: it loads numpy, which importing this module does not.
     from bws_mj.mcap import read_info
 
     info = read_info(args.file, recover=args.recover, verify=True)

@@ -18,8 +18,10 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 from bws_mj.commands.common import out_path
+from bws_mj.errors import BwsError
 
 
 def add_parser(sub) -> None:
@@ -35,8 +37,6 @@ def add_parser(sub) -> None:
 
 
 def _mcap_of(run_arg: Path) -> Path:
-    from bws_mj.errors import BwsError
-
     path = run_arg / "run.mcap" if run_arg.is_dir() else run_arg
     if not path.is_file():
         where = (f"the folder {str(run_arg)!r} holds no run.mcap" if run_arg.is_dir()
@@ -48,8 +48,7 @@ def _mcap_of(run_arg: Path) -> Path:
 
 def _scale(info) -> str:
     """Returns the 3D scene's colour scale recorded in a file's parameters ("" without)."""
-    from types import SimpleNamespace
-
+    # Here, not at the top: bws --help imports this module (the MCAP writer).
     from bws_mj.mcap.scene3d import tension_scale_text
 
     values = info.metadata.get("bws.parameters", {})
@@ -63,7 +62,7 @@ def _scale(info) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.errors import BwsError
+    # Here, not at the top: bws --help imports this module (the MCAP writer).
     from bws_mj.mcap import layout_text
 
     out: Path = args.out
@@ -76,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     what = "the Foxglove layout"
     text = layout_text()
     if args.run_file is not None:
+        # Here, not at the top: bws --help imports this module (the MCAP writer).
         from bws_mj.mcap import read_info
         from bws_mj.mcap.layout import file_fields, fit_layout, layout_json
 

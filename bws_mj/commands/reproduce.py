@@ -16,7 +16,8 @@ from bws_mj.commands.common import (
     positive_float,
     record_design,
 )
-from bws_mj.params import DEFAULTS
+from bws_mj.params import DEFAULTS, load_params
+from controllers import CONTROLLERS
 
 
 def add_parser(sub) -> None:
@@ -34,10 +35,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.reproduce import reproduce
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
-    from controllers import CONTROLLERS
 
     params = load_params(args.params)
     # Section 7 runs both of the paper's controllers on these gains.

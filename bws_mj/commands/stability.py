@@ -20,13 +20,14 @@ from bws_mj.commands.common import (
     params_label,
     positive_float,
 )
+from bws_mj.errors import ScenarioError
+from bws_mj.params import load_params
+from bws_mj.stability import ANALYSABLE
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("stability", help="stability of a gain set: continuous, sampled, Lyapunov",
                        description=__doc__)
-    from bws_mj.stability import ANALYSABLE
-
     p.add_argument("--controller", choices=ANALYSABLE, default=None,
                    help="controller analysed (default: the first controller the gains were "
                         "designed for, [design] of --gainset or --params: model-based for Table 1; "
@@ -55,9 +56,8 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.stability_report import build, summary_lines
-    from bws_mj.errors import ScenarioError
-    from bws_mj.params import load_params
 
     if args.lyapunov_duration < 0:
         raise ScenarioError(f"--lyapunov-duration must be >= 0 s, got {args.lyapunov_duration}")
@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     controller = args.controller
     spec = None
     if args.gainset is not None:
+        # Here, not at the top: bws --help imports this module (the analysis).
         from analysis.gain_design import load_gainset
 
         gs = load_gainset(args.gainset)
@@ -85,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         params, (controller, "adaptive") if args.adaptive_safety else (controller,), name=name,
         control_rate_hz=args.control_rate, force=args.force, check_stable=False,
     )
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     from bws_mj.results import study_root
 
     # no older report stays; a second process writing the same --out is refused
@@ -94,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
                     adaptive_safety=args.adaptive_safety, mujoco=args.mujoco,
                     plots=not args.no_plots, design=design.metrics())
     if args.json:
+        # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
         from bws_mj.results import _clean
 
         print(json.dumps(_clean(rep), indent=2))

@@ -18,11 +18,14 @@ inertia (analysis/rope_study.py). Writes DIR/rope.md and DIR/rope.json.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import sys
 from typing import Any
 
 from bws_mj.commands.common import int_at_least, out_path, positive_float
-from bws_mj.params import DEFAULTS
+from bws_mj.errors import ParameterError, ScenarioError
+from bws_mj.params import DEFAULTS, ROPE_PRESETS, load_params
 
 STUDIES = ("adaptation", "controllers", "rope")
 #: Simulated time [s] of each long run of ``--long`` (the default of --long-duration).
@@ -92,9 +95,8 @@ def add_parser(sub) -> None:
 
 
 def _run_rope(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.rope_study import DEFAULT_GAINSETS, run_study
-    from bws_mj.errors import ParameterError
-    from bws_mj.params import ROPE_PRESETS, load_params
     from bws_mj.results import study_root
 
     gainsets = tuple(x.strip() for x in (args.gainsets or ",".join(DEFAULT_GAINSETS)).split(",")
@@ -129,10 +131,9 @@ def _run_rope(args: argparse.Namespace) -> int:
 def _executor(args: argparse.Namespace, label: str) -> Any:
     """Returns the study's executor as a context manager: ``None`` inside with --serial, else
     the sweep engine's TaskExecutor (--scheduler, or an embedded LocalCluster of --workers)."""
-    import contextlib
-
     if args.serial:
         return contextlib.nullcontext(None)
+    # Here, not at the top: it loads mujoco, which importing this module does not.
     from bws_mj.sweep.tasks import TaskExecutor
 
     return TaskExecutor(scheduler=args.scheduler, workers=args.workers, label=label)
@@ -140,8 +141,6 @@ def _executor(args: argparse.Namespace, label: str) -> Any:
 
 def _refuse_ignored(args: argparse.Namespace) -> None:
     """Refuses (exit 2) an option that the chosen study does not read."""
-    from bws_mj.errors import ScenarioError
-
     given = [name for names in STUDY_OPTIONS.values() for name in names
              if name not in STUDY_OPTIONS[args.study]
              and getattr(args, name) != _UNSET.get(name)]
@@ -156,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     _refuse_ignored(args)
     if args.study == "rope":
         return _run_rope(args)
-    from bws_mj.errors import ScenarioError
+    # Here, not at the top: bws --help imports this module (the MCAP writer, the run records).
     from bws_mj.results import study_root
 
     if args.study == "controllers":
@@ -169,6 +168,7 @@ def run(args: argparse.Namespace) -> int:
     if args.long and args.long_duration < 125.0:
         raise ScenarioError(f"--long-duration must be >= 125 s (a first and a last minute after "
                             f"5 s of settling), got {args.long_duration:g}")
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.adaptation_study import run_study
 
     def progress(row):
@@ -188,10 +188,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _controllers(args: argparse.Namespace) -> int:
-    import sys
-
+    # Here, not at the top: it loads scipy, which importing this module does not.
     from analysis.controllers_study import CONTROLLERS, QUICK, Grid, run_study as run_controllers
-    from bws_mj.errors import ScenarioError
     from bws_mj.results import study_root
 
     grid = QUICK if args.quick else Grid()

@@ -30,6 +30,8 @@ from bws_mj.commands.common import (
     params_label,
     record_design,
 )
+from bws_mj.params import load_params
+from controllers import CONTROLLERS
 
 
 def add_parser(sub) -> None:
@@ -66,10 +68,9 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Here, not at the top: bws --help imports this module (the analysis, the MCAP writer).
     from analysis.validate import run_validation
-    from bws_mj.params import load_params
     from bws_mj.results import study_root
-    from controllers import CONTROLLERS
 
     params = load_params(args.params)
     # The closed-loop study runs both of the paper's controllers on these gains.
@@ -80,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         if args.serial:
             executor = contextlib.nullcontext(None)
         else:
+            # Here, not at the top: it loads mujoco, which importing this module does not.
             from bws_mj.sweep.tasks import TaskExecutor
 
             executor = TaskExecutor(scheduler=args.scheduler, workers=args.workers,

@@ -13,14 +13,15 @@ import sys
 from pathlib import Path
 
 from bws_mj.commands.common import nonnegative_int, positive_float
+from bws_mj.errors import BackendError, ScenarioError
+from bws_mj.scenarios import COMPENSATIONS
+from controllers import names
 
 #: Environment variables through which a window system is reached.
 DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY")
 
 
 def add_parser(sub) -> None:
-    from bws_mj.scenarios import COMPENSATIONS
-
     p = sub.add_parser("viewer", help="interactive viewer on the dm_control environment",
                        description=__doc__)
     p.add_argument("--task", choices=("hold_force", "sigmoid_profile", "legs_give_way"),
@@ -48,16 +49,15 @@ def has_display() -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from bws_mj.errors import BackendError, ScenarioError
-
     if not has_display():
         raise BackendError(
             "no display: the interactive viewer needs a window system (DISPLAY or "
             "WAYLAND_DISPLAY is unset). Use `bws render --plant mujoco ... --out FILE.mp4` "
             "to render the run offscreen instead"
         )
+    # Here, not at the top: it loads mujoco, scipy and dm_control, which importing this module
+    # does not.
     from bws_mj import suite
-    from controllers import names
 
     if args.controller != "none" and args.controller not in names():
         raise ScenarioError(
@@ -70,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     env = load()  # bad parameters fail here, before a window opens
     policy = None if args.controller == "none" else suite.controller_policy(env, args.controller)
     try:
+        # Here, not at the top: dm_control's viewer: needs a display, only for bws viewer.
         from dm_control import viewer
     except Exception as exc:  # noqa: BLE001 - a GL library failing to load is the set-up's fault
         raise BackendError(f"the dm_control viewer cannot start ({exc}); use `bws render` "

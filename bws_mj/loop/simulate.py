@@ -38,6 +38,7 @@ from bws_mj.runspec import DEFAULT_LOG_RATE_HZ, RunSpec
 from bws_mj.scenarios import Scenario, compensation_text, torso
 from bws_mj.signals import AHAT_COLUMNS, BASE_COLUMNS, LOG_COLUMNS, log_columns, row_columns
 from controllers import Controller, make_controller
+from controllers.fall_arrest import FallArrestController
 
 __all__ = ["AHAT_COLUMNS", "BASE_COLUMNS", "DEFAULT_LOG_RATE_HZ", "LOG_COLUMNS", "Plant",
            "RunPlan", "RunResult", "RunSpec", "initial_state", "simulate"]
@@ -116,6 +117,7 @@ def default_rate_hz(params: ParamSet, controller: str) -> float:
     the parameters state none, the project's stable default for the gains (bws_mj.stability)."""
     if params.design.control_rate_hz > 0.0:
         return params.design.control_rate_hz
+    # Here, not at the top: importing bws_mj.stability loads this module (an import cycle).
     from bws_mj.stability import default_control_rate_hz
 
     return default_control_rate_hz(params, controller)
@@ -129,6 +131,7 @@ def _driver(plant: Any, ctrl: Controller) -> Callable[..., int]:
         return lambda *a: run_python_chunk(plant, ctrl, *a)
     if isinstance(pk, StepKernels):
         return lambda *a: run_compiled_chunk(pk, ctrl, *a)
+    # Here, not at the top: importing bws_mj.loop.mujoco_driver loads this module (an import cycle).
     from bws_mj.loop.mujoco_driver import run_mujoco_chunk
 
     return lambda *a: run_mujoco_chunk(pk, ctrl, *a)
@@ -253,8 +256,6 @@ def _controller(spec: RunSpec, dt: float) -> Controller:
     """Returns the run's controller (made from its name), inside its supervisor if any."""
     c = spec.controller
     if spec.supervisor == "fall-arrest":
-        from controllers.fall_arrest import FallArrestController
-
         return FallArrestController(spec.params, dt, c)
     return c if isinstance(c, Controller) else make_controller(c, spec.params, dt)
 

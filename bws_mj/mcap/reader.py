@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import struct
+import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -144,6 +145,7 @@ def _scan(path: Path, *, messages: Any = None) -> _Scan:
     ``messages(channel, message)`` is called for each message of each complete chunk
     (CRC-checked), in file order.
     """
+    # Here, not at the top: mcap's reader is only for reading a file.
     from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
     from mcap.stream_reader import StreamReader, breakup_chunk
 
@@ -201,8 +203,6 @@ def check_summary_crc(path: Path) -> None:
     footer records (summary_crc: CRC-32 of the summary section and the footer up to the
     CRC; 0 means none recorded). The summary holds the schemas, channels and indexes a
     reader trusts: a damaged one would be listed as if whole."""
-    import zlib
-
     size = path.stat().st_size
     with open(path, "rb") as f:
         f.seek(size - len(MCAP_MAGIC) - _FOOTER_BYTES)
@@ -291,6 +291,7 @@ def read_info(
         if not recover:
             raise _truncated_error(path, sc)
         return _info_from_scan(path, size, sc, complete=False)
+    # Here, not at the top: mcap's reader is only for reading a file.
     from mcap.reader import SeekingReader
 
     try:
@@ -341,6 +342,7 @@ def iter_messages(
     _size, complete = _check_file(path)
     wanted = None if topics is None else set(topics)
     if complete:
+        # Here, not at the top: mcap's reader is only for reading a file.
         from mcap.reader import SeekingReader
 
         try:

@@ -25,6 +25,7 @@ import contextlib
 import logging
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -33,9 +34,13 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from bws_mj.errors import BwsError
+from bws_mj.estimate import WALL_S_PER_PERIOD
+from bws_mj.interrupts import stop_on_signals
 from bws_mj.params import DEFAULTS
+from bws_mj.progress import Progress
 from bws_mj.sweep.point import run_point
 from bws_mj.sweep.spec import Campaign, Point, column_of
 from bws_mj.sweep.table import Journal, PeriodicTables, done_keys, open_campaign_dir, write_tables
@@ -145,9 +150,6 @@ def probe_scheduler(address: str, timeout_s: float) -> None:
     within ``timeout_s``, or where what answers does not open with a Dask handshake (the
     first 8 bytes a Dask server sends are the little-endian length of its handshake's
     frames). Other schemes (tls://, ucx://) are left to Dask."""
-    import socket
-    from urllib.parse import urlsplit
-
     text = address if "://" in address else f"tcp://{address}"
     parts = urlsplit(text)
     if parts.scheme != "tcp":
@@ -198,6 +200,7 @@ def probe_scheduler(address: str, timeout_s: float) -> None:
 def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """Returns a connected :class:`distributed.Client`: to ``scheduler``, or to an embedded
     LocalCluster of ``workers`` processes (default: one per core)."""
+    # Here, not at the top: Dask: optional, slow to import, only for a cluster.
     import dask
     from distributed import Client, LocalCluster
 
@@ -275,8 +278,6 @@ def _run_campaign(campaign: Campaign, out: Path, *, workers: int | None, keep: s
     summary = SweepSummary(total=len(points), skipped=len(points) - len(todo))
     t0 = time.perf_counter()
     tables = PeriodicTables(out, campaign.axis_columns, tables_every_s)
-    from bws_mj.interrupts import stop_on_signals
-
     try:
         with stop_on_signals(keep=True) as request:
             stop = _Stop(request, cancel)
@@ -329,6 +330,7 @@ def _run_campaign(campaign: Campaign, out: Path, *, workers: int | None, keep: s
 
 def _run_on_dask(client: Any, todo: list[Point], out: Path, kw: dict[str, Any], stop: _Stop,
                  record: Any, summary: SweepSummary, bar: Any = None) -> None:
+    # Here, not at the top: Dask: optional, slow to import, only for a cluster.
     from distributed import as_completed
 
     n_workers = len(client.scheduler_info().get("workers", {}))
@@ -406,8 +408,6 @@ def _run_on_dask(client: Any, todo: list[Point], out: Path, kw: dict[str, Any], 
 
 
 def _progress(todo: list[Point], enabled: bool) -> Any:
-    from bws_mj.progress import Progress
-
     bar = Progress("bws sweep", 0, "points", enabled=enabled)
     bar.add(len(todo), sum(point_weight(p) for p in todo))
     return bar
@@ -417,8 +417,6 @@ def point_weight(point: Point, duration_s: float | None = None) -> float:
     """Returns a point's estimated wall time [s] relative to others (the progress line's
     time left): its control periods (over ``duration_s``, default its duration) times the
     cost of one on its plant (bws_mj.estimate)."""
-    from bws_mj.estimate import WALL_S_PER_PERIOD
-
     o = point.options
     rate = o.get("control_rate") or 2000.0
     kind = "mujoco" if o.get("plant") == "mujoco" else "lumped"

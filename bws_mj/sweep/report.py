@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from bws_mj.htmlreport import write_html
 from bws_mj.sweep.spec import Axis, SpecError, _parse_axis, column_of
 from bws_mj.sweep.table import campaign_info, column_unit, load_table
 
@@ -91,9 +92,11 @@ class _Figures:
 
 def write_report(out: Path, *, metric: str | None = None) -> list[Path]:
     """Writes the campaign's plots and summary.md under DIR/report/; returns the files."""
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib
 
     matplotlib.use("Agg")
+    # Here, not at the top: matplotlib: slow to import, only for figures.
     import matplotlib.pyplot as plt
 
     out = Path(out)
@@ -132,8 +135,6 @@ def write_report(out: Path, *, metric: str | None = None) -> list[Path]:
     lines += ["## Files", ""] + [f"- `{p.name}`" for p in written]
     md = rdir / "summary.md"
     md.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    from bws_mj.htmlreport import write_html
-
     written.append(write_html(md))  # summary.html: the page, its figures embedded
     written.append(md)
     return written
@@ -284,6 +285,7 @@ def _spearman_rows(camp: _Campaign, groups: list[str], cell_key: list[str]
                    ) -> list[tuple[str, str, float, int]]:
     """Returns (cell, axis, Spearman's rho, stable points) per cell and random axis, by
     cell and then the largest |rho| first."""
+    # Here, not at the top: scipy.stats/signal: slow to import, only for this computation.
     from scipy.stats import spearmanr
 
     y, n = camp.y, camp.n

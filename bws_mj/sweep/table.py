@@ -13,6 +13,7 @@ as ``DataFrame.attrs`` for ``pandas.read_parquet``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -22,6 +23,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Self
 
+from bws_mj.mcap.schemas import METRICS_SCHEMA
+from bws_mj.params import ParamSet
 from bws_mj.sweep.point import STATUS_COLUMNS
 from bws_mj.sweep.spec import Campaign, SpecError
 
@@ -140,18 +143,12 @@ def column_unit(name: str) -> str:
     if name in STATUS_COLUMNS:
         return ""
     if "." in name:
-        import dataclasses
-
-        from bws_mj.params import ParamSet
-
         section, _, fname = name.partition(".")
         sec = getattr(ParamSet(), section, None)
         for f in dataclasses.fields(sec) if dataclasses.is_dataclass(sec) else ():
             if f.name == fname:
                 return str(f.metadata.get("unit", ""))
         return ""
-    from bws_mj.mcap.schemas import METRICS_SCHEMA
-
     props = METRICS_SCHEMA["properties"]
     base = name.rsplit("_", 1)[0] if name.rsplit("_", 1)[-1].isdigit() else name
     for key in (name, base):
@@ -179,6 +176,7 @@ def table_metadata(out: Path, columns: list[str]) -> dict[str, Any]:
 def _with_metadata(table: Any, meta: dict[str, Any]) -> Any:
     """Returns the table with ``meta`` in its schema: as JSON under b"bws", each field's unit
     under b"unit", and as the DataFrame's ``attrs`` for pandas (its b"pandas" metadata)."""
+    # Here, not at the top: pyarrow: optional, slow to import, only for Parquet/Arrow files.
     import pyarrow as pa
 
     units = meta["units"]
@@ -200,6 +198,7 @@ def write_tables(out: Path, axis_columns: list[str] | None = None) -> int:
     Columns: the status columns, the axis values, then the metrics in the order first seen.
     Each is written to a temporary file and renamed, so a reader never sees half a table.
     """
+    # Here, not at the top: pyarrow: optional, slow to import, only for Parquet/Arrow files.
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
@@ -227,6 +226,7 @@ def write_tables(out: Path, axis_columns: list[str] | None = None) -> int:
 
 def load_table(out: Path) -> Any:
     """Returns DIR/results.parquet as a pyarrow Table."""
+    # Here, not at the top: pyarrow: optional, slow to import, only for Parquet/Arrow files.
     import pyarrow.parquet as pq
 
     path = Path(out) / PARQUET

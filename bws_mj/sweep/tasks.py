@@ -5,12 +5,15 @@ the studies."""
 from __future__ import annotations
 
 import contextlib
+import shutil
 import sys
 import time
 import uuid
 from pathlib import Path
 from typing import Any, Literal, Self
 
+from bws_mj.interrupts import stop_on_signals
+from bws_mj.progress import Progress
 from bws_mj.sweep.execute import POLL_S, TASK_WEIGHT, dask_client
 
 
@@ -64,17 +67,14 @@ class TaskExecutor:
         self.cancelled = False
 
     def __enter__(self) -> Self:
-        from bws_mj.interrupts import stop_on_signals
-
         try:
             self._request = self._stack.enter_context(stop_on_signals(keep=True))
             if self._client is None:
                 self._client = self._stack.enter_context(
                     dask_client(self._scheduler, self._workers))
             self.workers = max(1, len(self._client.scheduler_info().get("workers", {})))
+            # Here, not at the top: Dask: optional, slow to import, only for a cluster.
             from distributed import as_completed
-
-            from bws_mj.progress import Progress
 
             self._done = as_completed([], loop=self._client.loop)
             self._bar = Progress(f"bws {self._label}", 0, "runs", enabled=self._progress,
@@ -183,8 +183,6 @@ class TaskExecutor:
         self._flight.clear()
 
     def _remove_partials(self) -> None:
-        import shutil
-
         if not self._own:  # a cluster's workers go on: their runs end whole there
             return
         for out in getattr(self, "_cancelled_outs", []):
