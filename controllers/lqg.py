@@ -59,12 +59,9 @@ class LqgDesign:
 def device_model(dev: DeviceParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Returns (A, Bu, Bz, Bf) of the controller's model of Eq. (1): x' = A x + Bu u + Bz z
     + Bf f (f a force on trolley 2)."""
-    r = dev.r_m_per_rad
-    bs, ks = dev.spring_damping_ns_per_m, dev.spring_stiffness_n_per_m
+    _, Bm, Km, _ = dev.matrices()  # M, B, K of Eqs. (3)-(5)
     kl = dev.rope_stiffness_n_per_m
     iz, mw = dev.rotor_inertia_kgm2, dev.trolley2_mass_kg
-    Bm = np.array([[dev.motor_damping_nms + bs * r * r, -bs * r], [-bs * r, bs]])
-    Km = np.array([[ks * r * r, -ks * r], [-ks * r, ks + 4.0 * kl]])
     Minv = np.diag([1.0 / iz, 1.0 / mw])
     A = np.zeros((4, 4))
     A[0:2, 2:4] = np.eye(2)

@@ -132,18 +132,7 @@ class CascadeDesignParams:
 def device_modes(dev: DeviceParams) -> np.ndarray:
     """Returns the continuous poles [1/s] of Eq. (1) with the torque held at zero, shape (4,):
     the eigenvalues of [[0, 1], [-M^-1 K, -M^-1 B]] for M, B, K of Eqs. (3)-(5)."""
-    r = dev.r_m_per_rad
-    bs, ks = dev.spring_damping_ns_per_m, dev.spring_stiffness_n_per_m
-    kl = dev.rope_stiffness_n_per_m
-    M = np.diag([dev.rotor_inertia_kgm2, dev.trolley2_mass_kg])
-    B = np.array([[dev.motor_damping_nms + bs * r * r, -bs * r], [-bs * r, bs]])
-    K = np.array([[ks * r * r, -ks * r], [-ks * r, ks + 4.0 * kl]])
-    Minv = np.linalg.inv(M)
-    A = np.zeros((4, 4))
-    A[0:2, 2:4] = np.eye(2)
-    A[2:4, 0:2] = -Minv @ K
-    A[2:4, 2:4] = -Minv @ B
-    return np.linalg.eigvals(A)
+    return np.linalg.eigvals(dev.state_space()[0])
 
 
 def device_resonance_rad_per_s(dev: DeviceParams) -> float:

@@ -52,6 +52,33 @@ class DeviceParams:
             ]
         )
 
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Returns M, B, K (2x2) and xi (2,) of Eqs. (3)-(5), (8): the one source of the
+        device's equations (the lumped plant, the controllers' models, the cascade's modes)."""
+        r = self.r_m_per_rad
+        bs, ks = self.spring_damping_ns_per_m, self.spring_stiffness_n_per_m
+        kl = self.rope_stiffness_n_per_m
+        M = np.diag([self.rotor_inertia_kgm2, self.trolley2_mass_kg])
+        B = np.array([[self.motor_damping_nms + bs * r * r, -bs * r], [-bs * r, bs]])
+        K = np.array([[ks * r * r, -ks * r], [-ks * r, ks + 4.0 * kl]])
+        xi = np.array([0.0, -2.0 * kl])
+        return M, B, K, xi
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Returns (A, B_u, B_z) of x' = A x + B_u M_Z + B_z z_p of Eq. (1) for x = [phi, x_w,
+        phi', x_w'], shapes (4,4), (4,), (4,)."""
+        M, B, K, xi = self.matrices()
+        Minv = np.linalg.inv(M)
+        A = np.zeros((4, 4))
+        A[0:2, 2:4] = np.eye(2)
+        A[2:4, 0:2] = -Minv @ K
+        A[2:4, 2:4] = -Minv @ B
+        Bu = np.zeros(4)
+        Bu[2:4] = Minv @ np.array([1.0, 0.0])
+        Bz = np.zeros(4)
+        Bz[2:4] = -Minv @ xi
+        return A, Bu, Bz
+
     def passive_frequency_hz(self) -> float:
         """Returns sqrt((k_s + 4 k_l) / m_w) / (2 pi) [Hz], the trolley-2 mode with phi held."""
         k = self.spring_stiffness_n_per_m + 4.0 * self.rope_stiffness_n_per_m

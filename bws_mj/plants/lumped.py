@@ -25,30 +25,14 @@ TASK_STATE_LABELS = ("theta_a_rad", "theta_p_n", "theta_a_dot_rad_per_s", "theta
 
 
 def matrices(dev: DeviceParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Returns M, B, K (2x2) and xi (2,) of Eqs. (3)-(5), (8)."""
-    r = dev.r_m_per_rad
-    bs, ks = dev.spring_damping_ns_per_m, dev.spring_stiffness_n_per_m
-    kl = dev.rope_stiffness_n_per_m
-    M = np.diag([dev.rotor_inertia_kgm2, dev.trolley2_mass_kg])
-    B = np.array([[dev.motor_damping_nms + bs * r * r, -bs * r], [-bs * r, bs]])
-    K = np.array([[ks * r * r, -ks * r], [-ks * r, ks + 4.0 * kl]])
-    xi = np.array([0.0, -2.0 * kl])
-    return M, B, K, xi
+    """Returns M, B, K (2x2) and xi (2,) of Eqs. (3)-(5), (8) (:meth:`DeviceParams.matrices`)."""
+    return dev.matrices()
 
 
 def state_space(dev: DeviceParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Returns (A, B_u, B_z) of x' = A x + B_u M_Z + B_z z_p, shapes (4,4), (4,), (4,)."""
-    M, B, K, xi = matrices(dev)
-    Minv = np.linalg.inv(M)
-    A = np.zeros((4, 4))
-    A[0:2, 2:4] = np.eye(2)
-    A[2:4, 0:2] = -Minv @ K
-    A[2:4, 2:4] = -Minv @ B
-    Bu = np.zeros(4)
-    Bu[2:4] = Minv @ np.array([1.0, 0.0])
-    Bz = np.zeros(4)
-    Bz[2:4] = -Minv @ xi
-    return A, Bu, Bz
+    """Returns (A, B_u, B_z) of x' = A x + B_u M_Z + B_z z_p, shapes (4,4), (4,), (4,)
+    (:meth:`DeviceParams.state_space`)."""
+    return dev.state_space()
 
 
 def rhs(t: float, x: np.ndarray, u: float, z: float, dev: DeviceParams) -> np.ndarray:
