@@ -49,6 +49,7 @@ from bws_mj.plants.lumped import Discretization, state_space
 from bws_mj.record import flat
 from bws_mj.signals import MEASUREMENT
 from controllers import kernel, make_controller
+from controllers.lqg import with_delay
 
 N_MEAS = len(MEASUREMENT)
 #: Points of the frequency grid (log-spaced from GRID_LOW x Nyquist, plus linear).
@@ -129,16 +130,7 @@ def sampled_plant(params: ParamSet, control_rate_hz: float, delay_periods: int =
     Phi, Gam = _zoh(dev, T)
     N = int(delay_periods)
     n = 4 + N
-    Ad = np.zeros((n, n))
-    Bd = np.zeros((n, 1))
-    Ad[:4, :4] = Phi
-    if N == 0:
-        Bd[:4, 0] = Gam
-    else:
-        Ad[:4, 4 + N - 1] = Gam  # the oldest torque acts now
-        Bd[4, 0] = 1.0  # d_1[k+1] = u[k]
-        for i in range(1, N):
-            Ad[4 + i, 4 + i - 1] = 1.0
+    Ad, Bd = with_delay(Phi, Gam, N)
     kl = dev.rope_stiffness_n_per_m
     C = np.zeros((N_MEAS, n))
     C[0, 0] = 1.0  # theta_a

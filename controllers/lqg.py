@@ -106,6 +106,26 @@ def _torso_filter(T: float, psd: float, noise_m: float) -> tuple[np.ndarray, np.
     return Sd, Lw[:, 0]
 
 
+def with_delay(Phi: np.ndarray, Gam: np.ndarray,
+               delay_periods: int) -> tuple[np.ndarray, np.ndarray]:
+    """Returns (A, B) of the sampled plant (Phi (4,4), Gam (4,)) with ``delay_periods``
+    periods of input delay as states d_1..d_N after x: the torque u[k] enters d_1 and acts on
+    the plant from d_N, N periods later (N = 0: no delay states). Shapes (4+N, 4+N), (4+N, 1)."""
+    N = int(delay_periods)
+    n = 4 + N
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    A[:4, :4] = Phi
+    if N == 0:
+        B[:4, 0] = Gam
+    else:
+        A[:4, 4 + N - 1] = Gam  # the oldest torque acts now
+        B[4, 0] = 1.0  # d_1[k+1] = u[k]
+        for i in range(1, N):
+            A[4 + i, 4 + i - 1] = 1.0
+    return A, B
+
+
 def design(params: ParamSet, period_s: float) -> LqgDesign:
     """Returns the gains of ``params.lqg`` for the device of ``params`` at ``period_s``."""
     lq: LqgParams = params.lqg
@@ -115,16 +135,7 @@ def design(params: ParamSet, period_s: float) -> LqgDesign:
     kl = dev.rope_stiffness_n_per_m
     Phi, Gam, Gf, Pw, Sd3 = _sampled(dev, T)
     n = 4 + N
-    A = np.zeros((n, n))
-    B = np.zeros((n, 1))
-    A[:4, :4] = Phi
-    if N == 0:
-        B[:4, 0] = Gam
-    else:
-        A[:4, 4 + N - 1] = Gam
-        B[4, 0] = 1.0
-        for i in range(1, N):
-            A[4 + i, 4 + i - 1] = 1.0
+    A, B = with_delay(Phi, Gam, N)
     # exogenous v = [z, z', z'', Fr, Fr', Fr''], each triple of z''' = 0
     Sv = scipy.linalg.block_diag(Sd3, Sd3)
     Ev = np.zeros((n, 6))
