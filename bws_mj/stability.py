@@ -37,8 +37,7 @@ RATE_SEARCH_HZ = (DEFAULTS.linearise.rate_search_low_hz, DEFAULTS.linearise.rate
 #: Default rate = the smallest of 1, 2, 5 x 10^n Hz at or above this factor x the minimum.
 DEFAULT_RATE_MARGIN = DEFAULTS.design_targets.rate_margin
 N_Z = 6
-#: Size of the state perturbations that build the sampled map (linear, so any size works
-#: while a controller's torque bound stays inactive).
+#: Size of the state perturbations of the sampled map ([linearise]: its reason).
 SAMPLED_PERTURBATION = DEFAULTS.linearise.lumped_perturbation
 CONTINUOUS_LABELS = ("phi_rad", "x_w_m", "phi_dot_rad_per_s", "x_w_dot_m_per_s", "theta_ad_rad")
 SAMPLED_LABELS = CONTINUOUS_LABELS + ("theta_ad_dot_prev_rad_per_s",)
